@@ -1,0 +1,180 @@
+"""The ``iapf`` command line: ``run``, ``reproduce`` (and the commands registered below).
+
+Bad input exits with status 2 and one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .config import ConfigError
+
+
+class UsageError(Exception):
+    """Bad command-line input; printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line instead of usage + error
+        raise UsageError(f"{self.prog}: {message}")
+
+
+STATUS_NAMES = {0: "running", 1: "reached", 2: "trapped", 3: "collided", 4: "max_steps"}
+
+
+def set_precision(precision: str) -> None:
+    """Turns x64 on or off; call before any array is built."""
+    import jax
+
+    jax.config.update("jax_enable_x64", precision == "float64")
+
+
+def dtype_of(precision: str):
+    import jax.numpy as jnp
+
+    return jnp.float64 if precision == "float64" else jnp.float32
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Writes ``data`` to ``path`` via a temporary file and rename (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def result_record(res, index=None) -> dict:
+    """JSON-ready dict of one :class:`Result` (or of row ``index`` of a batched one)."""
+    import numpy as np
+
+    pick = (lambda x: np.asarray(x)) if index is None else (lambda x: np.asarray(x)[index])
+    status = int(pick(res.status))
+    final = pick(res.final)
+    return {
+        "status": STATUS_NAMES[status],
+        "steps": int(pick(res.steps)),
+        "e_rg": float(pick(res.e_rg)),
+        "d_trav": float(pick(res.d_trav)),
+        "min_clearance": float(pick(res.min_clearance)),
+        "final": [float(final[0]), float(final[1])],
+    }
+
+
+def _plan_problem(problem, options):
+    import jax
+
+    from .planner import plan
+
+    return jax.jit(plan, static_argnames="options")(problem.start, problem.params, problem.env, options)
+
+
+def _cmd_run(args) -> int:
+    set_precision(args.precision)
+    from .config import load_config
+    from .types import Options
+
+    problems = [load_config(p, dtype_of(args.precision)) for p in args.configs]
+    if args.plot:
+        _check_plot_path(args.plot)
+    rows, trajs = [], []
+    for path, prob in zip(args.configs, problems):
+        opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps, record=bool(args.plot))
+        res = _plan_problem(prob, opts)
+        row = {"config": str(path), "name": prob.name, "method": args.method, "aux": opts.aux and args.method == "iapf",
+               "precision": args.precision, **result_record(res)}
+        rows.append(row)
+        if args.plot:
+            trajs.append(res.trajectory[: int(res.steps) + 1])
+        if args.json:
+            print(json.dumps(row), flush=True)
+    if not args.json:
+        print(format_table(rows, ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]))
+    if args.plot:
+        from . import plotting
+
+        label = args.method.upper() + ("" if args.method == "tapf" or not args.no_aux else " (no v)")
+        fig = plotting.paths_figure(problems, [{label: t} for t in trajs])
+        plotting.save(fig, args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def _check_plot_path(path) -> None:
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".png", ".pdf", ".svg"):
+        raise UsageError(f"--plot {path}: the file name must end in .png, .pdf or .svg")
+
+
+def format_table(rows: list[dict], cols: list[str]) -> str:
+    """A plain-text table of ``rows`` (dicts) with columns ``cols``."""
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.4f}"
+        if isinstance(v, list):
+            return "(" + ", ".join(f"{x:.4f}" for x in v) + ")"
+        return str(v)
+
+    cells = [[fmt(r.get(c, "")) for c in cols] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) if cells else len(c) for i, c in enumerate(cols)]
+    line = lambda vals: "  ".join(v.rjust(w) for v, w in zip(vals, widths))  # noqa: E731
+    return "\n".join([line(cols), line(["-" * w for w in widths])] + [line(r) for r in cells])
+
+
+def _cmd_reproduce(args) -> int:
+    set_precision(args.precision)
+    from . import reproduce
+
+    return reproduce.main(out=Path(args.out), as_json=args.json, configs=args.configs, precision=args.precision)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="iapf", description="The Improved APF path planner (JAX).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("run", help="plan the path of each config")
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s)")
+    p.add_argument("--method", choices=["iapf", "tapf"], default="iapf")
+    p.add_argument("--no-aux", action="store_true", help="switch off the auxiliary force v (eq 18)")
+    p.add_argument("--precision", choices=["float64", "float32"], default="float64")
+    p.add_argument("--json", action="store_true", help="one JSON object per line per config")
+    p.add_argument("--plot", metavar="PATH", help="draw the path(s) to PATH (.png, .pdf or .svg)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("reproduce", help="reproduce the paper's Table III and figures")
+    p.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the figures go (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print the table as JSON lines")
+    p.add_argument("--precision", choices=["float64", "float32"], default="float64")
+    p.add_argument("--configs", default=None, metavar="DIR", help="folder with e1.toml ... e6.toml (default: the repo's configs/paper)")
+    p.set_defaults(func=_cmd_reproduce)
+
+    # Further commands register themselves here (each module has add_parser(sub)).
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``iapf`` console script; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except (UsageError, ConfigError) as err:
+        print(f"iapf: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("iapf: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""TOML configs in, validated ``Problem`` out; every error is one clear line.
+
+The format (``configs/paper/e1.toml`` is an example)::
+
+    [env]
+    start = [0.0, 5.0]
+    goal = [10.0, 5.0]
+    obstacles = [[5.0, 5.0]]   # each [x, y] or [x, y, radius]
+    # robot_radius = 0.0
+
+    [params]
+    xi = 0.15
+    eta = 2.0
+    r = 4.0
+    m = 0.1
+    n_aux = 3.0
+    n_adapt = 1.0      # optional, default 1
+    c = 0.01
+    tol = 0.01
+    max_steps = 5000
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Mapping
+
+import jax.numpy as jnp
+import numpy as np
+
+from .types import Env, Params, make_env
+
+
+class ConfigError(ValueError):
+    """A config is unreadable or invalid; ``str(err)`` is one line naming file and key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """One validated planning problem.
+
+    Attributes:
+      name: a short name (the file's stem).
+      start: (2,) start.
+      params: :class:`Params`.
+      env: :class:`Env`.
+      max_steps: the step limit (a static setting, so kept apart from params).
+    """
+
+    name: str
+    start: Any
+    params: Params
+    env: Env
+    max_steps: int
+
+
+_ENV_REQUIRED = ("start", "goal", "obstacles")
+_ENV_OPTIONAL = ("robot_radius",)
+_GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
+_PARAMS_REQUIRED = ("xi", "eta", "r", "m", "n_aux", "c", "tol", "max_steps")
+_PARAMS_OPTIONAL = {"n_adapt": 1.0}
+
+
+def _number(src: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{src}: {key}: expected a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{src}: {key}: must be finite, got {value!r}")
+    return float(value)
+
+
+def _vector(src: str, key: str, value: Any, sizes: tuple[int, ...]) -> list[float]:
+    if not isinstance(value, list) or len(value) not in sizes:
+        want = " or ".join(str(s) for s in sizes)
+        raise ConfigError(f"{src}: {key}: expected a list of {want} numbers, got {value!r}")
+    return [_number(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
+
+
+def _check_keys(src: str, table: str, got: Mapping, required, optional) -> None:
+    for k in got:
+        if k not in required and k not in optional:
+            allowed = ", ".join(list(required) + list(optional))
+            raise ConfigError(f"{src}: {table}.{k}: unknown key (allowed: {allowed})")
+    for k in required:
+        if k not in got:
+            raise ConfigError(f"{src}: {table}.{k}: missing key")
+
+
+def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Problem:
+    """Validates a parsed config (the TOML's dict) and builds a :class:`Problem`.
+
+    Args:
+      data: mapping with tables ``env`` and ``params``.
+      source: name used in error messages (usually the file path).
+      dtype: float dtype of the arrays (default: JAX's default float).
+
+    Raises:
+      ConfigError: with a one-line message naming ``source`` and the key.
+    """
+    src = source
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{src}: expected a table with [env] and [params]")
+    _check_keys(src, "", data, ("env", "params"), ())
+    env_t, par_t = data["env"], data["params"]
+    for name, t in (("env", env_t), ("params", par_t)):
+        if not isinstance(t, Mapping):
+            raise ConfigError(f"{src}: {name}: expected a table, got {type(t).__name__}")
+    _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
+    _check_keys(src, "params", par_t, _PARAMS_REQUIRED, _PARAMS_OPTIONAL)
+
+    start = _vector(src, "env.start", env_t["start"], (2,))
+    goal = _vector(src, "env.goal", env_t["goal"], (2,))
+    obs_raw = env_t["obstacles"]
+    if not isinstance(obs_raw, list):
+        raise ConfigError(f"{src}: env.obstacles: expected a list of [x, y] or [x, y, radius], got {obs_raw!r}")
+    obstacles = [_vector(src, f"env.obstacles[{i}]", o, (2, 3)) for i, o in enumerate(obs_raw)]
+    centres = np.array([o[:2] for o in obstacles], float).reshape(-1, 2)
+    radii = np.array([o[2] if len(o) == 3 else 0.0 for o in obstacles], float)
+    for i, rad in enumerate(radii):
+        if rad < 0:
+            raise ConfigError(f"{src}: env.obstacles[{i}]: radius must be >= 0, got {rad}")
+    robot_radius = _number(src, "env.robot_radius", env_t.get("robot_radius", 0.0))
+    if robot_radius < 0:
+        raise ConfigError(f"{src}: env.robot_radius: must be >= 0, got {robot_radius}")
+
+    p = {k: par_t.get(k, _PARAMS_OPTIONAL.get(k)) for k in _PARAMS_REQUIRED + tuple(_PARAMS_OPTIONAL)}
+    max_steps = p.pop("max_steps")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int):
+        raise ConfigError(f"{src}: params.max_steps: expected an integer, got {max_steps!r}")
+    if max_steps <= 0:
+        raise ConfigError(f"{src}: params.max_steps: must be > 0, got {max_steps}")
+    vals = {k: _number(src, f"params.{k}", v) for k, v in p.items()}
+    for k in ("c", "tol", "r"):
+        if vals[k] <= 0:
+            raise ConfigError(f"{src}: params.{k}: must be > 0, got {vals[k]}")
+    for k in _GAINS:
+        if vals[k] < 0:
+            raise ConfigError(f"{src}: params.{k}: must be >= 0, got {vals[k]}")
+
+    if start == goal:
+        raise ConfigError(f"{src}: env.start: equals env.goal {goal}")
+    if len(obstacles):
+        clear = np.hypot(*(np.array(start) - centres).T) - radii - robot_radius
+        i = int(np.argmin(clear))
+        if clear[i] <= 0:
+            raise ConfigError(f"{src}: env.start: {start} is inside obstacle {i} ({obstacles[i]})")
+
+    dtype = dtype or jnp.zeros(()).dtype
+    params = Params(**{k: jnp.asarray(v, dtype) for k, v in vals.items()})
+    env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
+    name = Path(source).stem if source != "<config>" else "config"
+    return Problem(name=name, start=jnp.asarray(start, dtype), params=params, env=env, max_steps=max_steps)
+
+
+def load_config(path: str | Path, dtype=None) -> Problem:
+    """Reads and validates one TOML config.
+
+    Raises:
+      ConfigError: missing file, malformed TOML or any invalid value; the message
+        is one line naming the file and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err.strerror or err}") from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: malformed TOML: {str(err).splitlines()[0]}") from None
+    return problem_from_dict(data, str(path), dtype)
+
+
+def dump_config(problem: Problem) -> str:
+    """The TOML text of a :class:`Problem` (inverse of :func:`load_config`)."""
+    env = problem.env
+    obs = []
+    for (x, y), rad in zip(np.asarray(env.obstacles).tolist(), np.asarray(env.obstacle_radius).tolist()):
+        obs.append(f"[{x!r}, {y!r}]" if rad == 0 else f"[{x!r}, {y!r}, {rad!r}]")
+    fl = lambda v: repr(float(v))  # noqa: E731
+    lines = [
+        "[env]",
+        f"start = [{fl(problem.start[0])}, {fl(problem.start[1])}]",
+        f"goal = [{fl(env.goal[0])}, {fl(env.goal[1])}]",
+        f"obstacles = [{', '.join(obs)}]",
+        f"robot_radius = {fl(env.robot_radius)}",
+        "",
+        "[params]",
+        *(f"{k} = {fl(getattr(problem.params, k))}" for k in Params._fields),
+        f"max_steps = {problem.max_steps}",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,221 @@
+"""One planner run: force, auxiliary force v, heading, stop rules and metrics.
+
+``plan`` plans one path from one start with one parameter set, on a bounded
+``lax.while_loop``; batch it with ``jax.vmap`` from outside (see ``sweep``).
+It never raises inside a trace: every run ends with a :class:`Status` code.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import potentials as pot
+from .types import Array, Env, Options, Params, Result, Status
+
+# Above this many obstacles the "auto" obstacle loop switches to one vectorised op
+# (compile time of the unrolled loop grows with the obstacle count).
+_UNROLL_MAX = 64
+
+
+def _as_dtype(start, params: Params, env: Env):
+    start = jnp.asarray(start)
+    dtype = start.dtype if jnp.issubdtype(start.dtype, jnp.floating) else jnp.zeros(()).dtype
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return cast(start), jax.tree.map(cast, params), jax.tree.map(cast, env)
+
+
+def repulsive_fn(params: Params, env: Env, options: Options):
+    """Returns ``u(q) -> (U_rep, min surface distance)`` with run constants hoisted.
+
+    The adaptive r_i, eta_i (eqs 20-21) depend only on the goal and obstacles, so
+    they are computed once per run here rather than at every step. With
+    ``options.obstacle_loop`` "unrolled" (the default up to 64 obstacles) the sum
+    over obstacles is a Python loop over the static obstacle count: under
+    ``vmap`` each obstacle's term becomes one fused op over the whole batch,
+    about twice as fast on CPU as one op on a (batch, N) array. Both forms are
+    the same function (tests check they agree).
+    """
+    n_obs = env.obstacles.shape[0]
+    if options.method == "iapf":
+        r_i, eta_i = pot.adaptive_gains(params, env)
+        terms = lambda s, i: pot.iapf_repulsive_terms(s, r_i[i], eta_i[i], params.m)  # noqa: E731
+    else:
+        terms = lambda s, i: pot.tapf_repulsive_terms(s, params.r, params.eta)  # noqa: E731
+    unroll = options.obstacle_loop == "unrolled" or (
+        options.obstacle_loop == "auto" and n_obs <= _UNROLL_MAX
+    )
+
+    def u(q):
+        if n_obs == 0:
+            return jnp.zeros((), q.dtype), jnp.asarray(jnp.inf, q.dtype)
+        if not unroll:
+            s = pot.surface_distances(q, env)
+            return jnp.sum(terms(s, slice(None))), jnp.min(s)
+        total, min_s = 0.0, jnp.inf
+        for i in range(n_obs):
+            s = pot.safe_norm(q - env.obstacles[i]) - env.obstacle_radius[i]
+            total = total + terms(s, i)
+            min_s = jnp.minimum(min_s, s)
+        return total, min_s
+
+    return u
+
+
+def force_terms(q: Array, params: Params, env: Env, options: Options = Options(), u=None):
+    """Forces at ``q`` (2,), eqs 16-19.
+
+    Returns:
+      (F_x, F_y, v, F_ynew, F_rep (2,), min surface distance). v is zero for the
+      T-APF or with ``options.aux`` off.
+    """
+    if u is None:
+        u = repulsive_fn(params, env, options)
+    if options.force == "eq22" and options.method == "iapf":
+        f_rep = pot.iapf_repulsive_force_eq22(q, params, env)
+        _, min_s = u(q)
+    else:
+        g, min_s = jax.grad(u, has_aux=True)(q)
+        f_rep = -g
+    f = -params.xi * (q - env.goal) + f_rep  # eq 16 (quadratic attraction, ERRATA 1)
+    fx, fy = f[0], f[1]
+    if options.method == "iapf" and options.aux:
+        # eq 18 with the sign that reproduces Table III (ERRATA 3): v = F_rep,x * sigmoid
+        v = f_rep[0] * jax.nn.sigmoid(fy - params.n_aux * fx)
+    else:
+        v = jnp.zeros_like(fx)
+    return fx, fy, v, fy + v, f_rep, min_s
+
+
+def heading(fx: Array, fy: Array) -> Array:
+    """Unit vector (cos delta, sin delta), delta = atan2(fy, fx) (eqs 10-11, ERRATA 8).
+
+    Written as F/|F| (the same vector, one rounding apart) with the input masked,
+    so a zero force gives (1, 0) = atan2(0, 0)'s heading and a finite gradient.
+    """
+    sq = fx * fx + fy * fy
+    ok = sq > 0
+    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    return jnp.stack([jnp.where(ok, fx * inv, 1.0), fy * inv])
+
+
+class _State(NamedTuple):
+    q: Array  # (2,)
+    steps: Array  # () int32
+    status: Array  # () int32
+    d_trav: Array  # ()
+    min_clear: Array  # ()
+    anchor: Array  # (2,) position at the last trap check
+    traj: Array  # (max_steps + 1, 2) or (0, 2)
+    forces: Array  # (max_steps, 4) or (0, 4)
+
+
+def make_step(params: Params, env: Env, options: Options):
+    """Returns the loop body ``step(state) -> state`` of one run.
+
+    A finished state (status != RUNNING) passes through unchanged, so the same
+    body serves ``while_loop`` and a bounded ``scan`` with a done mask.
+    """
+    u = repulsive_fn(params, env, options)
+    window_dist = options.trap_ratio * options.trap_window * params.c
+
+    def step_fun(st: _State) -> _State:
+        q = st.q
+        running = st.status == Status.RUNNING
+        fx, fy, v, fynew, _, min_s = force_terms(q, params, env, options, u)
+        clear = min_s - env.robot_radius
+        dgoal = pot.safe_norm(q - env.goal)
+        check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
+        trapped = check_trap & (pot.safe_norm(q - st.anchor) < window_dist)
+        status = jnp.select(
+            [~running, dgoal < params.tol, clear <= 0, trapped, st.steps >= options.max_steps],
+            [st.status, Status.REACHED, Status.COLLIDED, Status.TRAPPED, Status.MAX_STEPS],
+            Status.RUNNING,
+        ).astype(jnp.int32)
+        move = status == Status.RUNNING
+        q_new = jnp.where(move, q + params.c * heading(fx, fynew), q)
+        steps = st.steps + move.astype(jnp.int32)
+        traj, forces = st.traj, st.forces
+        if options.record:
+            traj = jnp.where(move, traj.at[steps].set(q_new), traj)
+            forces = jnp.where(move, forces.at[st.steps].set(jnp.stack([fx, fy, v, fynew])), forces)
+        return _State(
+            q=q_new,
+            steps=steps,
+            status=status,
+            d_trav=st.d_trav + jnp.where(move, pot.safe_norm(q_new - q), 0.0),
+            min_clear=jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear),
+            anchor=jnp.where(running & check_trap, q, st.anchor),
+            traj=traj,
+            forces=forces,
+        )
+
+    return step_fun
+
+
+def init_state(start: Array, options: Options) -> _State:
+    """The loop state before the first step, from ``start`` (2,)."""
+    dtype = start.dtype
+    n_traj = options.max_steps + 1 if options.record else 0
+    n_force = options.max_steps if options.record else 0
+    return _State(
+        q=start,
+        steps=jnp.zeros((), jnp.int32),
+        status=jnp.asarray(Status.RUNNING, jnp.int32),
+        d_trav=jnp.zeros((), dtype),
+        min_clear=jnp.asarray(jnp.inf, dtype),
+        anchor=start,
+        traj=jnp.zeros((n_traj, 2), dtype).at[:1].set(start),
+        forces=jnp.zeros((n_force, 4), dtype),
+    )
+
+
+def finish(st: _State, env: Env, options: Options) -> Result:
+    """The :class:`Result` of a final loop state."""
+    traj = forces = None
+    if options.record:
+        idx = jnp.arange(st.traj.shape[0])[:, None]
+        traj = jnp.where(idx <= st.steps, st.traj, st.q)
+        forces = st.forces
+    return Result(
+        status=st.status,
+        steps=st.steps,
+        e_rg=pot.safe_norm(st.q - env.goal),
+        d_trav=st.d_trav,
+        min_clearance=st.min_clear,
+        final=st.q,
+        trajectory=traj,
+        forces=forces,
+    )
+
+
+def plan(start: Array, params: Params, env: Env, options: Options = Options()) -> Result:
+    """Plans one path with the I-APF (or T-APF) from ``start`` (2,).
+
+    At each visited point q, in this order: if |q - q_g| < tol the run has
+    REACHED; if q is on or inside an obstacle (clearance <= 0) it has COLLIDED;
+    every ``trap_window`` moves, if the net displacement since the last check is
+    below ``trap_ratio * trap_window * c`` it is TRAPPED; after ``max_steps``
+    moves it stops with MAX_STEPS. Otherwise it moves c along the heading of
+    (F_x, F_ynew).
+
+    The float dtype of ``start`` sets the dtype of the whole run. Jit it with
+    ``jax.jit(plan, static_argnames="options")``; it is forward-mode
+    differentiable (``jax.jvp``/``jacfwd``), not reverse-mode (``while_loop``).
+
+    Args:
+      start: (2,) start position.
+      params: :class:`Params` of scalars.
+      env: :class:`Env`.
+      options: static :class:`Options`.
+
+    Returns:
+      a :class:`Result` of scalars (and (max_steps + 1, 2) / (max_steps, 4)
+      buffers with ``options.record``).
+    """
+    start, params, env = _as_dtype(start, params, env)
+    step_fun = make_step(params, env, options)
+    st = jax.lax.while_loop(lambda st: st.status == Status.RUNNING, step_fun, init_state(start, options))
+    return finish(st, env, options)
