@@ -176,7 +176,7 @@ def finish(st: _State, env: Env, options: Options) -> Result:
     """The :class:`Result` of a final loop state."""
     traj = forces = None
     if options.record:
-        idx = jnp.arange(st.traj.shape[0])[:, None]
+        idx = jnp.arange(st.traj.shape[0], dtype=jnp.int32)[:, None]
         traj = jnp.where(idx <= st.steps, st.traj, st.q)
         forces = st.forces
     return Result(
