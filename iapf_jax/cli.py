@@ -27,10 +27,16 @@ STATUS_NAMES = {0: "running", 1: "reached", 2: "trapped", 3: "collided", 4: "max
 
 
 def set_precision(precision: str) -> None:
-    """Turns x64 on or off; call before any array is built."""
+    """Turns x64 on for float64; call before any array is built.
+
+    It never turns x64 off: float32 runs pass float32 arrays explicitly (the
+    planner computes in the dtype of its inputs), so an in-process float32
+    command cannot change the precision of later float64 work.
+    """
     import jax
 
-    jax.config.update("jax_enable_x64", precision == "float64")
+    if precision == "float64":
+        jax.config.update("jax_enable_x64", True)
 
 
 def dtype_of(precision: str):

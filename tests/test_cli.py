@@ -1,0 +1,82 @@
+"""The ``iapf`` command line: run and reproduce, output formats, exit codes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from iapf_jax import cli, reproduce
+
+CFG = reproduce.default_config_dir()
+
+
+def _lines(capsys):
+    out, err = capsys.readouterr()
+    return [json.loads(x) for x in out.splitlines()], err
+
+
+def test_run_json_one_line_per_config_in_order(capsys):
+    assert cli.main(["run", str(CFG / "e2.toml"), str(CFG / "e1.toml"), "--json"]) == 0
+    rows, _ = _lines(capsys)
+    assert [r["name"] for r in rows] == ["e2", "e1"]
+    assert {"status", "steps", "e_rg", "d_trav", "min_clearance", "final"} <= set(rows[0])
+    assert rows[0]["status"] == "reached" and rows[0]["steps"] == 1020 and rows[1]["steps"] == 1072
+    assert round(rows[1]["e_rg"], 4) == 0.0016 and rows[0]["precision"] == "float64"
+
+
+def test_run_tapf_and_no_aux_are_trapped(capsys):
+    assert cli.main(["run", str(CFG / "e1.toml"), "--method", "tapf", "--json"]) == 0
+    assert cli.main(["run", str(CFG / "e1.toml"), "--no-aux", "--json", "--precision", "float32"]) == 0
+    (tapf, no_v), _ = _lines(capsys)
+    assert tapf["status"] == no_v["status"] == "trapped"
+    assert tapf["aux"] is False and no_v["aux"] is False and no_v["precision"] == "float32"
+    assert round(tapf["final"][0], 2) == 3.84
+
+
+def test_run_table_and_plot(tmp_path, capsys):
+    png = tmp_path / "sub" / "e4.png"
+    assert cli.main(["run", str(CFG / "e4.toml"), "--plot", str(png)]) == 0
+    out, err = capsys.readouterr()
+    header, rule, row = out.splitlines()
+    assert header.split()[:4] == ["name", "method", "status", "steps"] and "reached" in row and "1197" in row
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not [p for p in png.parent.iterdir() if p.name.startswith(".")]  # no temporary left
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["run"], "the following arguments are required"),
+    (["run", str(CFG / "e1.toml"), "--method", "bogus"], "invalid choice"),
+    (["run", str(CFG / "e1.toml"), "--precision", "float16"], "invalid choice"),
+    (["run", str(CFG / "e1.toml"), "--plot", "out.jpg"], "must end in .png, .pdf or .svg"),
+    (["frobnicate"], "invalid choice"),
+    ([], "required"),
+])
+def test_bad_arguments_exit_2_with_one_line(capsys, argv, words):
+    assert cli.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and words in err
+
+
+def test_reproduce_writes_table_and_figures(tmp_path, capsys):
+    assert cli.main(["reproduce", "--out", str(tmp_path), "--json"]) == 0
+    rows, _ = _lines(capsys)
+    assert [r["env"] for r in rows] == list(reproduce.PAPER_TABLE3) and all(r["match"] for r in rows)
+    assert all(r["tapf_status"] == "trapped" and r["no_v_status"] == "trapped" for r in rows)
+    saved = json.loads((tmp_path / "table3.json").read_text())
+    assert saved == rows
+    for name in ("paths.png", "forces.png", "forces_no_v.png", "surfaces.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    assert "| E6 | 6 | 1422 | 1422 |" in (tmp_path / "table3.md").read_text()
+
+
+def test_reproduce_bad_config_dir(tmp_path, capsys):
+    assert cli.main(["reproduce", "--configs", str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
+    assert "no such folder" in capsys.readouterr().err
+
+
+def test_console_script_runs_without_traceback(tmp_path):
+    """The installed entry point, as a user calls it, on a bad file."""
+    proc = subprocess.run([sys.executable, "-m", "iapf_jax.cli", "run", str(tmp_path / "x.toml")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
