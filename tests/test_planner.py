@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -41,7 +40,7 @@ def test_vmap_equals_single_runs():
     batched = jax.jit(jax.vmap(lambda s, xi: ia.plan(s, p.params._replace(xi=xi), p.env)))(starts, xis)
     for i in range(3):
         one = jplan(starts[i], p.params._replace(xi=xis[i]), p.env, ia.Options())
-        _same(jax.tree.map(lambda x: x[i], batched), one)
+        _same(jax.tree.map(lambda x, i=i: x[i], batched), one)
 
 
 def test_unrolled_equals_vectorized_obstacle_loop():
