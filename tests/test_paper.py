@@ -12,11 +12,25 @@ NO_V_STALL = {"e1": 419, "e2": 878, "e3": 460, "e4": 397, "e5": 150, "e6": 175}
 TAPF_STALL_X = {"e1": 3.84, "e2": 7.82}
 
 
-@pytest.fixture(scope="module", params=["float64", "float32"])
-def paper_runs(request):
-    dtype = jnp.float64 if request.param == "float64" else jnp.float32
+def _runs(dtype):
     problems = reproduce.load_paper_problems(dtype=dtype)
-    return request.param, problems, reproduce.run_all(problems)
+    return problems, reproduce.run_all(problems)
+
+
+@pytest.fixture(scope="module")
+def runs64():
+    return _runs(jnp.float64)
+
+
+@pytest.fixture(scope="module")
+def runs32():
+    return _runs(jnp.float32)
+
+
+@pytest.fixture(params=["float64", "float32"])
+def paper_runs(request):
+    problems, runs = request.getfixturevalue("runs64" if request.param == "float64" else "runs32")
+    return request.param, problems, runs
 
 
 def test_table3_exact(paper_runs):
@@ -74,16 +88,11 @@ def test_no_path_touches_an_obstacle(paper_runs):
     assert round(min(clear), 2) == 0.25 and int(np.argmin(clear)) == 1
 
 
-def test_float32_close_to_float64(paper_runs):
+def test_float32_close_to_float64(runs32, runs64):
     """Measured: same status and steps in all 18 runs; I-APF finals within 5.6e-5 (E2 is
     the worst); trapped runs within 7.1e-3 (E6's T-APF oscillation, the worst)."""
-    if paper_runs[0] != "float32":
-        pytest.skip("compared once, from the float32 run")
-    problems64 = reproduce.load_paper_problems(dtype=jnp.float64)
-    runs64 = reproduce.run_all(problems64)
-    _, _, runs32 = paper_runs
     worst = {}
-    for r32, r64 in zip(runs32, runs64):
+    for r32, r64 in zip(runs32[1], runs64[1]):
         for label in r64:
             a, b = r32[label], r64[label]
             assert int(a.status) == int(b.status) and int(a.steps) == int(b.steps)
