@@ -1,16 +1,95 @@
-"""Many runs at once: ``jax.vmap`` of the single-run planner over a flat batch.
+"""Many runs at once: the single-run step of ``planner`` over a flat batch.
 
 This is the one place where a batch axis appears; everything below it is
-written for one run.
+written for one run and reused unchanged (``planner.init_state``,
+``planner.make_step``, ``planner.finish``), so every run's result is the one
+``plan`` gives for it.
+
+Two engines, each a trade-off:
+
+* ``"pool"`` (the default): a refilled lane pool. ``lanes`` runs advance
+  ``segment`` steps at a time (``jax.vmap`` of the one-run step); after each
+  segment, lanes whose run has ended hand their result back and take the next
+  pending run. A batch then costs the sum of its runs' steps, not
+  ``B x`` the slowest run, and a narrow pool is several times faster per
+  lane-step than one batched op over a wide batch.
+  With several devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``
+  on a 2-core CPU) the runs are dealt out round-robin and each device runs its
+  own pool (``jax.shard_map``, no communication).
+* ``"vmap"``: ``jax.vmap(plan)``, the straightforward form: one batched
+  ``while_loop`` that spins until the slowest run ends. Kept as the reference
+  (tests check the pool against it), for ``Options.record`` and for the
+  reverse-mode loop kinds of ``Options.loop``.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from .planner import plan
-from .types import Array, Env, Options, Params, Result
+from . import planner
+from .planner import finish, init_state, make_step, plan
+from .types import Array, Env, Options, Params, Result, Status
+
+# Pool width, measured on a 2-core x86 CPU (docs/performance.md): a step costs
+# several times more per lane once its (lanes, N) temporaries exceed about 1,536
+# elements (the cliff sits between 1,536 and 2,048, in float32 and float64 alike),
+# and per-op overhead grows below about 64 lanes. So "auto" takes 1536 // N lanes
+# (at most 512) with the vectorised obstacle op and 256 with the unrolled loop.
+_POOL_ELEMENTS = 1536
+_MAX_LANES = 512
+_UNROLLED_LANES = 256
+# Segments this long make the refill (a few gathers and scatters of ``lanes``
+# rows) negligible while a finished lane idles at most ``segment - 1`` steps.
+DEFAULT_SEGMENT = 64
+# Below this many runs per device the batch stays on one device (a round
+# number, not tuned).
+_MIN_RUNS_PER_DEVICE = 64
+# Status of a lane that holds no run (any code but RUNNING: the step passes it through).
+_IDLE = Status.MAX_STEPS
+
+
+class BatchStats(NamedTuple):
+    """Work done by the ``"pool"`` engine, to measure lane utilisation.
+
+    Attributes:
+      iterations: (D,) int32 step evaluations of the whole pool, per device.
+      lanes: (D,) int32 pool width per device.
+
+    Executed lane-steps are ``sum(iterations * lanes)`` (use int64 on the host);
+    useful steps are ``sum(result.steps)``; see :func:`lane_utilisation`.
+    """
+
+    iterations: Array
+    lanes: Array
+
+
+def lane_utilisation(result: Result, stats: BatchStats) -> float:
+    """Useful steps (moves) over executed lane-steps, on the host, in [0, 1]."""
+    useful = np.asarray(result.steps, np.int64).sum()
+    executed = (np.asarray(stats.iterations, np.int64) * np.asarray(stats.lanes, np.int64)).sum()
+    return float(useful / executed) if executed else 1.0
+
+
+def auto_lanes(n_obstacles: int, options: Options) -> int:
+    """The default pool width per device for ``n_obstacles`` obstacles (measured; see above)."""
+    unrolled = options.obstacle_loop == "unrolled" or (
+        options.obstacle_loop == "auto" and n_obstacles <= getattr(planner, "_UNROLL_MAX", 64)
+    )
+    if unrolled:
+        return _UNROLLED_LANES
+    return max(1, min(_MAX_LANES, _POOL_ELEMENTS // max(n_obstacles, 1)))
+
+
+def _cast(starts, params: Params, env: Env):
+    """The dtype rule of ``plan``: the float dtype of ``starts`` sets the run's dtype."""
+    starts = jnp.asarray(starts)
+    dtype = starts.dtype if jnp.issubdtype(starts.dtype, jnp.floating) else jnp.zeros(()).dtype
+    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return cast(starts), jax.tree.map(cast, params), jax.tree.map(cast, env)
 
 
 def _axes(params: Params, env: Env):
@@ -19,17 +98,216 @@ def _axes(params: Params, env: Env):
     return p_axes, e_axes
 
 
-def plan_batch(starts: Array, params: Params, env: Env, options: Options = Options()) -> Result:
-    """Plans B runs at once.
+def _check(starts, params: Params, env: Env) -> int:
+    if jnp.ndim(starts) != 2 or jnp.shape(starts)[1] != 2:
+        raise ValueError(f"starts must have shape (B, 2), got {jnp.shape(starts)}")
+    b = jnp.shape(starts)[0]
+    for name, x in zip(Params._fields, params):
+        if jnp.ndim(x) not in (0, 1) or (jnp.ndim(x) == 1 and jnp.shape(x)[0] != b):
+            raise ValueError(f"params.{name} must be a scalar or have shape ({b},), got {jnp.shape(x)}")
+    if jnp.shape(env.goal) not in ((2,), (b, 2)):
+        raise ValueError(f"env.goal must have shape (2,) or ({b}, 2), got {jnp.shape(env.goal)}")
+    return b
+
+
+def plan_batch(
+    starts: Array,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: str = "pool",
+    lanes: int | None = None,
+    segment: int = DEFAULT_SEGMENT,
+    devices=None,
+) -> Result:
+    """Plans B runs at once; run b's result is ``plan(starts[b], params[b], env[b], options)``.
+
+    Jit it with ``jax.jit(plan_batch, static_argnames=("options", "engine",
+    "lanes", "segment", "devices"))``.
 
     Args:
       starts: (B, 2) start points.
       params: :class:`Params` whose leaves are scalars (shared) or (B,) arrays.
       env: :class:`Env`; ``goal`` is (2,) (shared) or (B, 2); obstacles shared.
       options: static :class:`Options` (shared by the batch).
+      engine: ``"pool"`` (refilled lane pool, sharded over devices; the fast
+        path) or ``"vmap"`` (``jax.vmap(plan)``, the reference). With
+        ``options.record``, or a loop kind other than ``"while"``
+        (``Options.loop``, for reverse mode), it uses ``"vmap"``.
+      lanes: pool width per device (``"pool"`` only; capped at the runs per
+        device); None: chosen from the obstacle count, see :func:`auto_lanes`.
+      segment: steps between refills (``"pool"`` only).
+      devices: a tuple of devices to split the batch over; None: all of
+        ``jax.devices()`` when there are at least 64 runs per device, else one.
 
     Returns:
       a :class:`Result` whose leaves have a leading batch axis B.
     """
+    return plan_batch_stats(starts, params, env, options, engine=engine, lanes=lanes, segment=segment, devices=devices)[
+        0
+    ]
+
+
+def plan_batch_stats(
+    starts: Array,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: str = "pool",
+    lanes: int | None = None,
+    segment: int = DEFAULT_SEGMENT,
+    devices=None,
+) -> tuple[Result, BatchStats]:
+    """:func:`plan_batch`, also returning the :class:`BatchStats` of the work done.
+
+    For ``engine="vmap"`` the stats count the batched ``while_loop``'s
+    iterations (the slowest run's steps + 1) over all B lanes.
+    """
+    if engine not in ("pool", "vmap"):
+        raise ValueError(f"engine must be 'pool' or 'vmap', got {engine!r}")
+    b = _check(starts, params, env)
+    lanes = auto_lanes(env.obstacles.shape[0], options) if lanes is None else lanes
+    if lanes < 1 or segment < 1:
+        raise ValueError("lanes and segment must be positive")
+    starts, params, env = _cast(starts, params, env)
+    # The pool is a while loop (forward mode only); record buffers and the
+    # reverse-mode loop kinds of ``Options.loop`` go through plain vmap(plan).
+    if engine == "vmap" or options.record or getattr(options, "loop", "while") != "while" or b == 0:
+        p_axes, e_axes = _axes(params, env)
+        res = jax.vmap(plan, in_axes=(0, p_axes, e_axes, None))(starts, params, env, options)
+        it = (jnp.max(res.steps, initial=-1) + 1).reshape(1)
+        return res, BatchStats(iterations=it, lanes=jnp.full((1,), b, jnp.int32))
+    devs = tuple(jax.devices()) if devices is None else tuple(devices)
+    if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
+        devs = devs[:1]
+    if len(devs) == 1:
+        res, it, width = _pool(starts, params, env, jnp.asarray(b, jnp.int32), options, lanes, segment)
+        return res, BatchStats(iterations=it.reshape(1), lanes=jnp.full((1,), width, jnp.int32))
+    return _sharded(starts, params, env, options, lanes, segment, devs)
+
+
+def _deal(x: Array, d: int, n_loc: int) -> Array:
+    """(B, ...) -> (d, n_loc, ...): run b goes to device b % d (row b // d), zero-padded."""
+    pad = d * n_loc - x.shape[0]
+    x = jnp.concatenate([x, jnp.zeros((pad,) + x.shape[1:], x.dtype)]) if pad else x
+    return jnp.swapaxes(x.reshape((n_loc, d) + x.shape[1:]), 0, 1)
+
+
+def _undeal(x: Array, b: int) -> Array:
+    """Inverse of :func:`_deal`: (d, n_loc, ...) -> (B, ...)."""
+    return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])[:b]
+
+
+def _sharded(starts, params: Params, env: Env, options: Options, lanes: int, segment: int, devs):
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    d, b = len(devs), starts.shape[0]
+    n_loc = -(-b // d)
+    mesh = Mesh(np.array(devs), ("runs",))
+    p_b = Params(*(jnp.ndim(x) == 1 for x in params))
+    g_b = jnp.ndim(env.goal) == 2
+    dealt_p = Params(*(_deal(x, d, n_loc) if bx else x for x, bx in zip(params, p_b)))
+    goal = _deal(env.goal, d, n_loc) if g_b else env.goal
+    n_valid = jnp.asarray([len(range(i, b, d)) for i in range(d)], jnp.int32)
+    spec = lambda bx: P("runs") if bx else P()  # noqa: E731
+
+    def local(starts, params, goal, n_valid):
+        sq = lambda x, bx: x[0] if bx else x  # noqa: E731
+        params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
+        e = env._replace(goal=sq(goal, g_b))
+        res, it, width = _pool(starts[0], params, e, n_valid[0], options, lanes, segment)
+        return jax.tree.map(lambda x: x[None], res), it[None], jnp.full((1,), width, jnp.int32)
+
+    res_spec = Result(*(P("runs") for _ in range(6)))
+    fn = jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), spec(g_b), P("runs")),
+        out_specs=(res_spec, P("runs"), P("runs")),
+        check_vma=False,  # no collectives: each device runs its own pool
+    )
+    res, it, width = fn(_deal(starts, d, n_loc), dealt_p, goal, n_valid)
+    return jax.tree.map(lambda x: _undeal(x, b), res), BatchStats(iterations=it, lanes=width)
+
+
+class _Pool(NamedTuple):
+    lane: Array  # (W,) int32 run held by each lane; n (one past the last) when idle
+    state: object  # planner._State with a leading (W,) axis
+    next_run: Array  # () int32 first run not yet handed to a lane
+    out: Result  # leaves (n, ...): the results written so far
+    iterations: Array  # () int32 pool step evaluations so far
+
+
+def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: int, segment: int):
+    """Runs ``n_valid`` of the ``n`` rows of ``starts`` (n, 2) on one refilled lane pool.
+
+    Returns:
+      (Result with leaves (n, ...), iterations () int32, pool width (a Python int)).
+    """
+    n, dtype = starts.shape[0], starts.dtype
+    w = min(lanes, n)
+    if w == n:  # every run has a lane from the start: nothing to refill, one segment
+        segment = options.max_steps + 1
     p_axes, e_axes = _axes(params, env)
-    return jax.vmap(plan, in_axes=(0, p_axes, e_axes, None))(starts, params, env, options)
+
+    def lane_inputs(lane):
+        row = jnp.minimum(lane, n - 1)
+        p = Params(*(x[row] if ax == 0 else x for x, ax in zip(params, p_axes)))
+        return p, (env.goal[row] if e_axes.goal == 0 else env.goal), starts[row]
+
+    def fresh(lane, live):
+        st = jax.vmap(lambda s: init_state(s, options))(lane_inputs(lane)[2])
+        return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
+
+    def run_segment(p, goal, st):
+        # make_step is built once per lane and segment: the run constants
+        # (eqs 20-21) are hoisted out of the step loop, as in ``plan``.
+        step = make_step(p, env._replace(goal=goal), options)
+
+        def cond(c):
+            return (c[0] < segment) & (c[1].status == Status.RUNNING)
+
+        return jax.lax.while_loop(cond, lambda c: (c[0] + 1, step(c[1])), (jnp.zeros((), jnp.int32), st))
+
+    def body(pool: _Pool) -> _Pool:
+        p, goal, _ = lane_inputs(pool.lane)
+        k, st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pool.state)
+        done = st.status != Status.RUNNING
+        res = jax.vmap(lambda s, g: finish(s, env._replace(goal=g), options), in_axes=(0, e_axes.goal))(st, goal)
+        dest = jnp.where(done & (pool.lane < n), pool.lane, n)
+        out = Result(*(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pool.out, res)))
+        new = pool.next_run + jnp.cumsum(done, dtype=jnp.int32) - 1
+        take = done & (new < n_valid)
+        lane = jnp.where(done, jnp.where(take, new, n), pool.lane)
+        new_st = fresh(lane, take)
+        st = jax.tree.map(lambda a, f: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
+        return _Pool(
+            lane=lane,
+            state=st,
+            next_run=pool.next_run + jnp.sum(take, dtype=jnp.int32),
+            out=out,
+            iterations=pool.iterations + jnp.max(k),
+        )
+
+    lane0 = jnp.arange(w, dtype=jnp.int32)
+    live0 = lane0 < n_valid
+    lane0 = jnp.where(live0, lane0, n)
+    out0 = Result(
+        status=jnp.full((n,), _IDLE, jnp.int32),
+        steps=jnp.zeros((n,), jnp.int32),
+        e_rg=jnp.zeros((n,), dtype),
+        d_trav=jnp.zeros((n,), dtype),
+        min_clearance=jnp.zeros((n,), dtype),
+        final=jnp.zeros((n, 2), dtype),
+    )
+    pool = _Pool(
+        lane=lane0,
+        state=fresh(lane0, live0),
+        next_run=jnp.minimum(jnp.asarray(w, jnp.int32), n_valid),
+        out=out0,
+        iterations=jnp.zeros((), jnp.int32),
+    )
+    pool = jax.lax.while_loop(lambda pl: jnp.any(pl.lane < n), body, pool)
+    return pool.out, pool.iterations, w

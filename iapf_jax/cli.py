@@ -144,6 +144,8 @@ def _cmd_reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import sweep_cli, tune_cli  # here, not at the top: they import this module
+
     parser = _Parser(prog="iapf", description="The Improved APF path planner (JAX).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -160,17 +162,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the figures go (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print the table as JSON lines")
     p.add_argument("--precision", choices=["float64", "float32"], default="float64")
-    p.add_argument("--configs", default=None, metavar="DIR", help="folder with e1.toml ... e6.toml (default: the repo's configs/paper)")
+    p.add_argument("--configs", default=None, metavar="DIR",
+                   help="folder with e1.toml ... e6.toml (default: the repo's configs/paper)")
     p.set_defaults(func=_cmd_reproduce)
 
     # Further commands register themselves here (each module has add_parser(sub)).
+    sweep_cli.add_parser(sub)
+    tune_cli.add_parser(sub)
     return parser
+
+
+def _add_xla_flag(name: str, value: str) -> None:
+    flags = os.environ.get("XLA_FLAGS", "")
+    if name not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {name}={value}".strip()
+
+
+def _set_xla_flags(precision: str | None) -> None:
+    """XLA flags, set before JAX starts its backend (no JAX computation has run yet).
+
+    One host device per core, so ``plan_batch`` can split a batch over them. In
+    float64, code generation without FMA (``--xla_cpu_max_isa=AVX``): XLA:CPU
+    contracts a*b + c into an FMA in some vector widths and not in others, so a
+    run's last bit could depend on the batch it ran in; without FMA a run in
+    ``iapf sweep --precision float64`` equals the same run in ``iapf run``
+    bit for bit (measured: 1 of 512 runs differed with FMA, 0 without; about 6%
+    slower). float32 work keeps FMA.
+    """
+    _add_xla_flag("--xla_force_host_platform_device_count", str(os.cpu_count() or 1))
+    if precision == "float64":
+        _add_xla_flag("--xla_cpu_max_isa", "AVX")
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iapf`` console script; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
+        _set_xla_flags(getattr(args, "precision", None))
         return args.func(args)
     except (UsageError, ConfigError) as err:
         print(f"iapf: error: {err}", file=sys.stderr)

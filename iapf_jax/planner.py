@@ -7,7 +7,8 @@ It never raises inside a trace: every run ends with a :class:`Status` code.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,10 +33,10 @@ def repulsive_fn(params: Params, env: Env, options: Options):
 
     The adaptive r_i, eta_i (eqs 20-21) depend only on the goal and obstacles, so
     they are computed once per run here rather than at every step. With
-    ``options.obstacle_loop`` "unrolled" (the default up to 64 obstacles) the sum
-    over obstacles is a Python loop over the static obstacle count: under
-    ``vmap`` each obstacle's term becomes one fused op over the whole batch,
-    about twice as fast on CPU as one op on a (batch, N) array. Both forms are
+    ``options.obstacle_loop`` "unrolled" the sum over obstacles is a Python loop
+    over the static obstacle count (under one wide ``vmap`` each obstacle's term
+    becomes one fused op over the batch); the default "vectorized" is one op on
+    the (N, 2) array, faster in ``plan_batch``'s narrow lane pool. Both forms are
     the same function (tests check they agree).
     """
     n_obs = env.obstacles.shape[0]
@@ -107,6 +108,7 @@ class _State(NamedTuple):
     status: Array  # () int32
     d_trav: Array  # ()
     min_clear: Array  # ()
+    e_rg: Array  # () goal distance of q, computed where q is decided (the last step)
     anchor: Array  # (2,) position at the last trap check
     traj: Array  # (max_steps + 1, 2) or (0, 2)
     forces: Array  # (max_steps, 4) or (0, 4)
@@ -147,6 +149,9 @@ def make_step(params: Params, env: Env, options: Options):
             status=status,
             d_trav=st.d_trav + jnp.where(move, pot.safe_norm(q_new - q), 0.0),
             min_clear=jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear),
+            # the run ends at the q of the step that decides the status, so E_rg is
+            # that step's dgoal: the same arithmetic in a batched and a single run
+            e_rg=jnp.where(running, dgoal, st.e_rg),
             anchor=jnp.where(running & check_trap, q, st.anchor),
             traj=traj,
             forces=forces,
@@ -166,6 +171,7 @@ def init_state(start: Array, options: Options) -> _State:
         status=jnp.asarray(Status.RUNNING, jnp.int32),
         d_trav=jnp.zeros((), dtype),
         min_clear=jnp.asarray(jnp.inf, dtype),
+        e_rg=jnp.asarray(jnp.inf, dtype),
         anchor=start,
         traj=jnp.zeros((n_traj, 2), dtype).at[:1].set(start),
         forces=jnp.zeros((n_force, 4), dtype),
@@ -182,7 +188,7 @@ def finish(st: _State, env: Env, options: Options) -> Result:
     return Result(
         status=st.status,
         steps=st.steps,
-        e_rg=pot.safe_norm(st.q - env.goal),
+        e_rg=st.e_rg,
         d_trav=st.d_trav,
         min_clearance=st.min_clear,
         final=st.q,
@@ -202,8 +208,10 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options()) -
     (F_x, F_ynew).
 
     The float dtype of ``start`` sets the dtype of the whole run. Jit it with
-    ``jax.jit(plan, static_argnames="options")``; it is forward-mode
-    differentiable (``jax.jvp``/``jacfwd``), not reverse-mode (``while_loop``).
+    ``jax.jit(plan, static_argnames="options")``. ``options.loop`` picks the
+    loop kind (see :func:`run_loop`): the default ``"while"`` is forward-mode
+    differentiable only (``jax.jvp``/``jacfwd``); ``"scan"`` and
+    ``"checkpointed"`` give the same outcome and also support reverse mode.
 
     Args:
       start: (2,) start position.
@@ -217,5 +225,39 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options()) -
     """
     start, params, env = _as_dtype(start, params, env)
     step_fun = make_step(params, env, options)
-    st = jax.lax.while_loop(lambda st: st.status == Status.RUNNING, step_fun, init_state(start, options))
+    st = run_loop(step_fun, init_state(start, options), lambda st: st.status == Status.RUNNING, options)
     return finish(st, env, options)
+
+
+def checkpoint_block(n_iter: int) -> int:
+    """Steps per checkpointed block of the ``"checkpointed"`` loop: ceil(sqrt(n_iter))."""
+    return math.isqrt(n_iter - 1) + 1 if n_iter > 1 else 1
+
+
+def run_loop(body: Callable, carry, running: Callable, options: Options):
+    """Iterates ``body`` (which passes finished carries through unchanged).
+
+    ``options.loop`` picks the kind; each gives the same final carry:
+      ``"while"``: ``lax.while_loop`` while ``running(carry)``; no reverse mode.
+      ``"scan"``: ``lax.scan`` of ``max_steps + 1`` iterations (a run never needs
+      more); reverse mode stores every iteration's residuals.
+      ``"checkpointed"``: an outer scan over blocks of ``checkpoint_block(n)``
+      iterations, each block under ``jax.checkpoint``: reverse mode stores one
+      carry per block plus one block's residuals, O(sqrt(max_steps)) memory.
+
+    Args:
+      body: ``carry -> carry``.
+      carry: the initial loop state (a pytree).
+      running: ``carry -> bool array``; used by the while kind only.
+      options: static :class:`Options` (``loop`` and ``max_steps``).
+    """
+    n_iter = options.max_steps + 1
+    if options.loop == "while":
+        return jax.lax.while_loop(running, body, carry)
+    scan_body = lambda c, _: (body(c), None)  # noqa: E731
+    if options.loop == "scan":
+        return jax.lax.scan(scan_body, carry, None, length=n_iter)[0]
+    k = checkpoint_block(n_iter)
+    block = jax.checkpoint(lambda c: jax.lax.scan(scan_body, c, None, length=k)[0], prevent_cse=False)
+    # ceil(n_iter / k) blocks: the few extra iterations see a finished carry.
+    return jax.lax.scan(lambda c, _: (block(c), None), carry, None, length=-(-n_iter // k))[0]

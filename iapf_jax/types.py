@@ -107,8 +107,24 @@ class Options:
         window is below ``trap_ratio * trap_window * c`` (a robot oscillating in
         place, or settled, nets ~0; one walking a smooth path nets ~window * c).
       record: also return the trajectory and the force trace.
-      obstacle_loop: ``"auto"``, ``"unrolled"`` or ``"vectorized"``: how the sum
-        over obstacles is written (same function; a speed trade-off only).
+      obstacle_loop: how the sum over obstacles is written (the same function;
+        a speed trade-off only): ``"vectorized"`` (default), one op on the
+        (N, 2) obstacle array; ``"unrolled"``, a Python loop over obstacles;
+        ``"auto"``, unrolled up to 64 obstacles. Measured on a 2-core CPU
+        (docs/performance.md): inside ``plan_batch``'s narrow lane pool the
+        vectorised form is about 3x faster; unrolled wins only for one wide
+        ``vmap`` (about 2x at 10^4 lanes).
+      loop: the loop kind (same status, steps and metrics; a transform trade-off):
+        ``"while"``: ``lax.while_loop``, stops at the outcome; jit, vmap and
+        forward mode (``jvp``/``jacfwd``) only.
+        ``"scan"``: ``lax.scan`` over ``max_steps + 1`` iterations with a done
+        mask; also reverse mode (``grad``/``vjp``/``jacrev``), storing every
+        step's residuals (memory grows with ``max_steps``).
+        ``"checkpointed"``: the same scan as sqrt(max_steps + 1) blocks of
+        sqrt(max_steps + 1) checkpointed steps; reverse mode in memory that
+        grows like sqrt(max_steps), for one extra forward pass.
+        The scan kinds always run all ``max_steps + 1`` iterations, so set
+        ``max_steps`` to the expected step count plus a margin.
     """
 
     method: str = "iapf"
@@ -118,7 +134,8 @@ class Options:
     trap_window: int = 100
     trap_ratio: float = 0.1
     record: bool = False
-    obstacle_loop: str = "auto"
+    obstacle_loop: str = "vectorized"
+    loop: str = "while"
 
     def __post_init__(self):
         if self.method not in ("iapf", "tapf"):
@@ -127,6 +144,8 @@ class Options:
             raise ValueError(f"force must be 'grad' or 'eq22', got {self.force!r}")
         if self.obstacle_loop not in ("auto", "unrolled", "vectorized"):
             raise ValueError(f"obstacle_loop must be auto|unrolled|vectorized, got {self.obstacle_loop!r}")
+        if self.loop not in ("while", "scan", "checkpointed"):
+            raise ValueError(f"loop must be while|scan|checkpointed, got {self.loop!r}")
         if self.max_steps < 1 or self.trap_window < 1:
             raise ValueError("max_steps and trap_window must be positive")
 

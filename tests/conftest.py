@@ -6,8 +6,10 @@ want float32 pass the dtype explicitly.
 
 import os
 
-# Two host devices (this machine has two cores), set before JAX starts its backend.
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+# Two host devices (this machine has two cores), and float64 code without FMA, as
+# the CLI sets for float64 work (iapf_jax.cli._set_xla_flags): set before JAX
+# starts its backend.
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2 --xla_cpu_max_isa=AVX")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import jax  # noqa: E402

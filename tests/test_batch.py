@@ -1,0 +1,191 @@
+"""plan_batch: the refilled, sharded lane pool gives every run exactly what plan() gives it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from iapf_jax import Options, Params, Status, make_env, plan, plan_batch
+from iapf_jax.batch import lane_utilisation, plan_batch_stats
+
+STATIC = ("options", "engine", "lanes", "segment", "devices")
+batch_jit = jax.jit(plan_batch, static_argnames=STATIC)
+stats_jit = jax.jit(plan_batch_stats, static_argnames=STATIC)
+plan_jit = jax.jit(plan, static_argnames="options")
+FIELDS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final")
+# Small bounds keep runs short; the trap window is short so trapped runs appear.
+OPTS = Options(max_steps=300, trap_window=40)
+
+
+def _env(dtype):
+    # A U-shaped pocket (traps), a solid obstacle (collisions) and a clear goal region.
+    obstacles = [[3.0, 4.0], [4.0, 4.0], [4.0, 5.0], [4.0, 6.0], [3.0, 6.0], [7.0, 2.0]]
+    radius = [0.0, 0.0, 0.0, 0.0, 0.0, 0.3]
+    return make_env([10.0, 5.0], obstacles, radius, dtype=dtype)
+
+
+def _problem(b, dtype, seed=0):
+    """B runs with mixed outcomes: reached, trapped, collided and max_steps all occur."""
+    rng = np.random.default_rng(seed)
+    starts = np.stack([rng.uniform(-1.0, 10.0, b), rng.uniform(1.0, 9.0, b)], 1)
+    starts[0] = [9.995, 5.0]  # at the goal: reached at step 0
+    starts[1 % b] = [7.0, 2.1]  # inside the solid obstacle: collided at step 0
+    if b > 2:
+        starts[2] = [3.5, 5.0]  # inside the pocket: trapped
+    if b > 3:
+        starts[3] = [-2.0, 5.0]  # far away: max_steps
+    params = Params(
+        xi=jnp.asarray(rng.uniform(0.1, 0.4, b), dtype),
+        eta=jnp.asarray(2.0, dtype),
+        r=jnp.asarray(4.0, dtype),
+        m=jnp.asarray(rng.uniform(0.5, 6.0, b), dtype),
+        n_aux=jnp.asarray(3.0, dtype),
+        n_adapt=jnp.asarray(1.0, dtype),
+        c=jnp.asarray(0.05, dtype),
+        tol=jnp.asarray(0.05, dtype),
+    )
+    return jnp.asarray(starts, dtype), params, _env(dtype)
+
+
+def _row(params, b):
+    return Params(*(x[b] if jnp.ndim(x) == 1 else x for x in params))
+
+
+def _assert_equal(res, ref, fields=FIELDS):
+    for k in fields:
+        np.testing.assert_array_equal(np.asarray(getattr(res, k)), np.asarray(getattr(ref, k)), err_msg=k)
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    starts, params, env = _problem(60, jnp.float64)
+    return starts, params, env, batch_jit(starts, params, env, OPTS, lanes=8, segment=16)
+
+
+def test_mixed_outcomes_present(mixed):
+    res = mixed[3]
+    seen = set(np.asarray(res.status).tolist())
+    assert {Status.REACHED, Status.TRAPPED, Status.COLLIDED, Status.MAX_STEPS} <= seen
+
+
+def test_pool_equals_plan_per_run(mixed):
+    starts, params, env, res = mixed
+    for b in range(0, starts.shape[0], 5):
+        ref = plan_jit(starts[b], _row(params, b), env, OPTS)
+        for k in FIELDS:
+            np.testing.assert_array_equal(
+                np.asarray(getattr(res, k))[b], np.asarray(getattr(ref, k)), err_msg=f"{k} run {b}"
+            )
+
+
+def test_pool_equals_vmap(mixed):
+    starts, params, env, res = mixed
+    _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
+
+
+@pytest.mark.parametrize("b", [1, 3, 131])
+def test_uneven_batches_sharded_and_not(b):
+    starts, params, env = _problem(b, jnp.float64, seed=b)
+    ref = batch_jit(starts, params, env, OPTS, engine="vmap")
+    one = batch_jit(starts, params, env, OPTS, lanes=4, segment=8, devices=tuple(jax.devices()[:1]))
+    _assert_equal(one, ref)
+    if len(jax.devices()) > 1:
+        every = batch_jit(starts, params, env, OPTS, lanes=4, segment=8, devices=tuple(jax.devices()))
+        _assert_equal(every, ref)
+
+
+def test_default_sharding_splits_large_batches():
+    starts, params, env = _problem(300, jnp.float64, seed=3)
+    res, stats = stats_jit(starts, params, env, OPTS)
+    assert stats.iterations.shape == (len(jax.devices()),)
+    _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
+
+
+def test_shared_and_per_run_goal():
+    starts, params, env = _problem(20, jnp.float64, seed=4)
+    shared = batch_jit(starts, params, env, OPTS, lanes=4, segment=8)
+    tiled_env = env._replace(goal=jnp.tile(env.goal, (20, 1)))
+    tiled = batch_jit(starts, params, tiled_env, OPTS, lanes=4, segment=8)
+    _assert_equal(tiled, shared)
+    _assert_equal(tiled, batch_jit(starts, params, tiled_env, OPTS, engine="vmap"))
+    goals = env.goal + jnp.asarray(np.random.default_rng(5).uniform(-1.0, 1.0, (20, 2)), jnp.float64)
+    per_run = batch_jit(starts, params, env._replace(goal=goals), OPTS, lanes=4, segment=8)
+    _assert_equal(per_run, batch_jit(starts, params, env._replace(goal=goals), OPTS, engine="vmap"))
+    for b in (0, 7, 19):
+        ref = plan_jit(starts[b], _row(params, b), env._replace(goal=goals[b]), OPTS)
+        for k in FIELDS:
+            np.testing.assert_array_equal(np.asarray(getattr(per_run, k))[b], np.asarray(getattr(ref, k)), err_msg=k)
+
+
+def test_all_params_shared_and_python_floats():
+    starts, params, env = _problem(10, jnp.float64, seed=6)
+    shared = Params(*(x[0] if jnp.ndim(x) == 1 else x for x in params))
+    res = batch_jit(starts, shared, env, OPTS, lanes=4, segment=8)
+    _assert_equal(res, batch_jit(starts, shared, env, OPTS, engine="vmap"))
+    floats = Params(*(float(x) for x in shared))
+    _assert_equal(batch_jit(starts, floats, env, OPTS, lanes=4, segment=8), res)
+
+
+def test_float32_dtype_and_agreement():
+    starts, params, env = _problem(40, jnp.float32, seed=7)
+    res = batch_jit(starts, params, env, OPTS, lanes=8, segment=16)
+    assert res.e_rg.dtype == jnp.float32 and res.final.dtype == jnp.float32
+    assert res.status.dtype == jnp.int32 and res.steps.dtype == jnp.int32
+    ref = batch_jit(starts, params, env, OPTS, engine="vmap")
+    _assert_equal(res, ref, ("status", "steps"))
+    np.testing.assert_allclose(np.asarray(res.final), np.asarray(ref.final), rtol=0, atol=1e-5)
+
+
+def test_vectorized_obstacle_loop_same_path():
+    starts, params, env = _problem(30, jnp.float64, seed=8)
+    opts = Options(max_steps=300, trap_window=40, obstacle_loop="vectorized")
+    _assert_equal(batch_jit(starts, params, env, opts), batch_jit(starts, params, env, opts, engine="vmap"))
+
+
+def test_lane_utilisation_pool_beats_vmap(mixed):
+    starts, params, env, _ = mixed
+    res, stats = stats_jit(starts, params, env, OPTS, lanes=8, segment=16)
+    res_v, stats_v = stats_jit(starts, params, env, OPTS, engine="vmap")
+    u, u_v = lane_utilisation(res, stats), lane_utilisation(res_v, stats_v)
+    assert 0.0 < u_v < u <= 1.0
+
+
+def test_record_falls_back_to_vmap():
+    starts, params, env = _problem(4, jnp.float64, seed=9)
+    opts = Options(max_steps=50, trap_window=40, record=True)
+    res = batch_jit(starts, params, env, opts)
+    assert res.trajectory.shape == (4, 51, 2)
+    ref = plan_jit(starts[3], _row(params, 3), env, opts)
+    np.testing.assert_array_equal(np.asarray(res.trajectory[3]), np.asarray(ref.trajectory))
+
+
+def test_bad_arguments():
+    starts, params, env = _problem(4, jnp.float64)
+    with pytest.raises(ValueError, match="engine"):
+        plan_batch(starts, params, env, OPTS, engine="scan")
+    with pytest.raises(ValueError, match="starts"):
+        plan_batch(starts[0], params, env, OPTS)
+    with pytest.raises(ValueError, match="xi"):
+        plan_batch(starts, params._replace(xi=jnp.zeros(3, jnp.float64)), env, OPTS)
+
+
+def test_auto_lanes():
+    from iapf_jax.batch import auto_lanes
+
+    vec = Options(obstacle_loop="vectorized")
+    assert auto_lanes(12, vec) == 128 and auto_lanes(256, vec) == 6 and auto_lanes(1, vec) == 512
+    auto = Options(obstacle_loop="auto")  # unrolled up to 64 obstacles
+    assert auto_lanes(12, Options()) == 128 and auto_lanes(12, auto) == 256 and auto_lanes(100, auto) == 15
+
+
+def test_scan_loop_kind_uses_vmap():
+    import dataclasses
+
+    if "loop" not in {f.name for f in dataclasses.fields(Options)}:
+        pytest.skip("Options has no loop kinds")
+    starts, params, env = _problem(6, jnp.float64, seed=10)
+    opts = Options(max_steps=60, trap_window=40, loop="scan")
+    _assert_equal(
+        batch_jit(starts, params, env, opts),
+        batch_jit(starts, params, env, OPTS.__class__(max_steps=60, trap_window=40), engine="vmap"),
+    )

@@ -1,0 +1,278 @@
+"""Sweeps: axis parsing, batch == single run, chunk invariance, one compilation, CLI, resume, plots."""
+
+import dataclasses
+import importlib
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from iapf_jax.cli import main
+from iapf_jax.config import dump_config, load_config
+from iapf_jax.planner import plan
+from iapf_jax.types import Options
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
+E1, E6 = str(CONFIGS / "e1.toml"), str(CONFIGS / "e6.toml")
+MAX_STEPS = 1500
+# The module, not the function ``iapf_jax.sweep`` that the package re-exports over its name.
+sw = importlib.import_module("iapf_jax.sweep")
+
+
+def _one_line_error(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("iapf: error: ") and err.endswith("\n") and err.count("\n") == 1, err
+    return err
+
+
+# ----------------------------------------------------------------------------- parsing
+
+
+def test_parse_set_range_and_list():
+    a = sw.parse_set("xi=0.1:0.5:5")
+    assert a.name == "xi" and np.allclose(a.values, [0.1, 0.2, 0.3, 0.4, 0.5])
+    assert sw.parse_set("m=1,2.5,6").values == (1.0, 2.5, 6.0)
+    assert sw.parse_set("start_y=3:3:1").values == (3.0,)
+    r = sw.parse_random("eta=1:3")
+    assert (r.name, r.lo, r.hi) == ("eta", 1.0, 3.0)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "bogus=1:2:3",
+        "xi=0.5:0.1:3",
+        "xi=0.2:0.2:4",
+        "xi=0.1:0.5:0",
+        "xi=0.1:0.5:-2",
+        "xi=a:0.5:3",
+        "xi=0.1:0.5:2.5",
+        "xi=1,,2",
+        "xi=",
+        "xi",
+        "r=0:1:3",
+        "eta=-1,2",
+        "xi=0.1:0.5",
+        "xi=nan,1",
+    ],
+)
+def test_parse_set_rejects(text):
+    with pytest.raises(sw.SweepError):
+        sw.parse_set(text)
+
+
+@pytest.mark.parametrize("text", ["xi=0.5:0.1", "xi=0.2:0.2", "foo=1:2", "xi=1:2:3", "xi=a:b"])
+def test_parse_random_rejects(text):
+    with pytest.raises(sw.SweepError):
+        sw.parse_random(text)
+
+
+def test_spec_rows_product_order_and_seeded_random():
+    spec = sw.SweepSpec(
+        axes=(sw.parse_set("xi=1,2"), sw.parse_set("m=3,4,5")), random=(sw.parse_random("eta=1:2"),), samples=4, seed=7
+    )
+    assert spec.runs == 2 * 3 * 4 and spec.names == ("xi", "m", "eta")
+    rows = spec.rows(0, spec.runs)
+    # Last grid axis fastest, random samples innermost.
+    assert rows["xi"].tolist() == [1.0] * 12 + [2.0] * 12
+    assert rows["m"][:12].tolist() == [3.0] * 4 + [4.0] * 4 + [5.0] * 4
+    assert np.all((rows["eta"] >= 1) & (rows["eta"] < 2))
+    assert np.array_equal(rows["eta"][:4], rows["eta"][4:8])  # same draws for every grid point
+    again = sw.SweepSpec(axes=spec.axes, random=spec.random, samples=4, seed=7).rows(5, 11)
+    assert all(np.array_equal(again[k], rows[k][5:11]) for k in rows)
+    other = sw.SweepSpec(axes=spec.axes, random=spec.random, samples=4, seed=8).rows(0, 4)
+    assert not np.array_equal(other["eta"], rows["eta"][:4])
+    with pytest.raises(sw.SweepError):
+        sw.SweepSpec(axes=(sw.parse_set("xi=1,2"), sw.parse_set("xi=3")))
+    with pytest.raises(sw.SweepError):
+        sw.SweepSpec(random=(sw.parse_random("xi=1:2"),), samples=0)
+    with pytest.raises(sw.SweepError):
+        sw.SweepSpec()
+
+
+# ----------------------------------------------------------------------------- numerics
+
+
+def test_batch_equals_single_run_and_iapf_run(tmp_path, capsys):
+    """Each sweep row is the run `plan` (and `iapf run`) gives for its parameters, in float64.
+
+    status, steps, e_rg and the final position are bit-identical (E_rg is the
+    goal distance the loop computes at the deciding step, and float64 code is
+    generated without FMA: see iapf_jax.cli._set_xla_flags).
+    """
+    prob = load_config(E1, jnp.float64)
+    axes = ("xi=0.15,0.25", "start_y=4,5.5", "goal_x=9.5,10")
+    spec = sw.SweepSpec(axes=tuple(sw.parse_set(a) for a in axes))
+    opts = Options(max_steps=MAX_STEPS)
+    table = sw.sweep(prob, spec, options=opts, chunk=3, dtype=np.float64)  # chunks 3, 3, 2 (+1 pad)
+    assert table.num_rows == 8 and table.column("run").to_pylist() == list(range(8))
+    single = jax.jit(plan, static_argnames="options")
+    rows = table.to_pylist()
+    for row in rows:
+        start = jnp.asarray([0.0, row["start_y"]])
+        res = single(
+            start,
+            prob.params._replace(xi=jnp.asarray(row["xi"])),
+            prob.env._replace(goal=jnp.asarray([row["goal_x"], 5.0])),
+            opts,
+        )
+        assert (row["status"], row["steps"]) == (int(res.status), int(res.steps))
+        assert (row["final_x"], row["final_y"]) == tuple(np.asarray(res.final).tolist())
+        assert row["e_rg"] == float(res.e_rg)
+    assert {r["status"] for r in rows} >= {1}  # some runs reach the goal
+
+    # The same rows through the CLI's `iapf run` (a config file per row).
+    for row in (rows[0], rows[5]):
+        p = dataclasses.replace(
+            prob,
+            start=jnp.asarray([0.0, row["start_y"]]),
+            max_steps=MAX_STEPS,
+            params=prob.params._replace(xi=jnp.asarray(row["xi"])),
+            env=prob.env._replace(goal=jnp.asarray([row["goal_x"], 5.0])),
+        )
+        path = tmp_path / f"row{row['run']}.toml"
+        path.write_text(dump_config(p))
+        assert main(["run", str(path), "--json"]) == 0
+        got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert got["status"] == {1: "reached", 2: "trapped", 3: "collided", 4: "max_steps"}[row["status"]]
+        assert got["steps"] == row["steps"] and got["final"] == [row["final_x"], row["final_y"]]
+        assert got["e_rg"] == row["e_rg"]
+
+
+def test_chunk_size_does_not_change_results_and_compiles_once():
+    prob = load_config(E1, jnp.float64)
+    # Includes a start on the obstacle (5, 5): collided at step 0, not an error.
+    spec = sw.SweepSpec(axes=(sw.parse_set("start_x=0,5"), sw.parse_set("start_y=3,5"), sw.parse_set("xi=0.15:0.35:3")))
+    opts = Options(max_steps=MAX_STEPS)
+    compiles = []
+
+    def count(event, *args, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    seen = []
+    jax.monitoring.register_event_duration_secs_listener(count)
+    try:
+        by5 = sw.sweep(prob, spec, options=opts, chunk=5, dtype=np.float64, progress=lambda d, t: seen.append((d, t)))
+        assert seen == [(5, 12), (10, 12), (12, 12)]
+        assert len(compiles) == 1  # three chunks (the last padded), one compilation
+        by5_again = sw.sweep(prob, spec, options=opts, chunk=5, dtype=np.float64)
+        assert len(compiles) == 1
+    finally:
+        jax.monitoring.unregister_event_duration_listener(count)
+    assert by5_again.equals(by5)
+    whole = sw.sweep(prob, spec, options=opts, chunk=12, dtype=np.float64)
+    assert whole.equals(by5)
+    on_obstacle = (by5.column("start_x").to_numpy() == 5) & (by5.column("start_y").to_numpy() == 5)
+    assert np.all(by5.column("status").to_numpy()[on_obstacle] == 3)
+    assert np.all(by5.column("steps").to_numpy()[on_obstacle] == 0)
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def _sweep_argv(out, *extra):
+    return [
+        "sweep",
+        E1,
+        E6,
+        "--set",
+        "xi=0.15,0.3",
+        "--set",
+        "start_y=3:6:3",
+        "--chunk",
+        "4",
+        "--max-steps",
+        str(MAX_STEPS),
+        "--no-progress",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def test_cli_sweep_resume_csv_and_plots(tmp_path, capsys, monkeypatch):
+    ref = tmp_path / "ref.parquet"
+    assert main(_sweep_argv(ref)) == 0
+    out = capsys.readouterr().out
+    assert "success rate:" in out and "D_trav of reached runs" in out
+    table = pq.read_table(ref)
+    assert table.num_rows == 12
+    assert table.column_names == ["config", "run", "xi", "start_y", *sw.METRICS]
+    assert table.column("config").to_pylist() == ["e1"] * 6 + ["e6"] * 6
+    assert table.schema.field("e_rg").type == "float"  # sweeps default to float32
+    assert not Path(str(ref) + ".parts").exists()
+
+    # A sweep killed after two chunks leaves no table, only its finished parts.
+    real = sw.iter_chunks
+
+    def killed(*a, **k):
+        for i, item in enumerate(real(*a, **k)):
+            if i == 2:
+                raise KeyboardInterrupt
+            yield item
+
+    monkeypatch.setattr(sw, "iter_chunks", killed)
+    out2 = tmp_path / "out.parquet"
+    assert main(_sweep_argv(out2)) == 130
+    monkeypatch.setattr(sw, "iter_chunks", real)
+    parts = Path(str(out2) + ".parts")
+    assert not out2.exists() and len(list(parts.glob("chunk-*.parquet"))) == 2
+    capsys.readouterr()
+    _one_line_error(capsys, _sweep_argv(out2))  # parts exist, no --resume
+    _one_line_error(capsys, _sweep_argv(out2, "--resume", "--seed", "1"))  # a different spec
+    assert main(_sweep_argv(out2, "--resume")) == 0
+    assert pq.read_table(out2).equals(table)
+    assert not parts.exists()
+
+    csv = tmp_path / "out.csv"
+    assert main(_sweep_argv(csv)) == 0
+    import pandas as pd
+
+    df = pd.read_csv(csv)
+    assert list(df.columns) == table.column_names and len(df) == 12
+    assert df["steps"].tolist() == table.column("steps").to_pylist()
+
+    # Plots: a heatmap, a start map and path overlays re-run with record=True.
+    capsys.readouterr()
+    for i, argv in enumerate(
+        (
+            ["--x", "xi", "--y", "start_y", "--metric", "d_trav"],
+            ["--kind", "starts", "--x", "xi", "--config", E6],
+            ["--kind", "paths", "--config", E6, "--rows", "6,11"],
+        )
+    ):
+        png = tmp_path / f"fig{i}.png"
+        assert main(["plot", str(ref), *argv, "--out", str(png)]) == 0
+        assert png.stat().st_size > 1000
+    capsys.readouterr()
+    _one_line_error(capsys, ["plot", str(ref), "--x", "nope", "--y", "xi"])
+    _one_line_error(capsys, ["plot", str(ref), "--x", "xi", "--y", "start_y", "--metric", "bogus"])
+    _one_line_error(capsys, ["plot", str(ref), "--kind", "paths", "--config", E6, "--rows", "0"])  # an e1 row
+    _one_line_error(capsys, ["plot", str(ref), "--kind", "paths", "--config", E6, "--rows", "99"])
+    _one_line_error(capsys, ["plot", str(tmp_path / "missing.parquet"), "--x", "xi", "--y", "m"])
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--set", "bogus=1,2"],
+        ["--set", "xi=0.5:0.1:3"],
+        ["--set", "xi=0.2:0.2:3"],
+        ["--set", "xi=0.1:0.2:0"],
+        ["--set", "xi=x,y"],
+        ["--random", "xi=0.1:0.2"],
+        ["--samples", "3", "--set", "xi=1"],
+        ["--chunk", "0", "--set", "xi=1"],
+        ["--set", "xi=1", "--format", "csv"],
+        [],
+    ],
+)
+def test_cli_sweep_bad_input_exits_2_with_one_line(tmp_path, capsys, extra):
+    _one_line_error(capsys, ["sweep", E1, "--out", str(tmp_path / "r.parquet"), *extra])
+    assert not (tmp_path / "r.parquet").exists()
