@@ -339,7 +339,9 @@ def _cmd_plot(args) -> int:
         has = count.ravel() > 0
         env = _load_problem(args.config, "float32").env if args.config else None
         fig = sweep_plots.starts_figure(gx[has], gy[has], grid.ravel()[has], env, title=Path(args.results).name)
-    sweep_plots.save(fig, out)
+    from . import plotting
+
+    plotting.save(fig, out)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -397,7 +399,9 @@ def _plot_paths(args, table, meta) -> int:
         )
     )
     fig = sweep_plots.paths_figure(env, paths, labels, res.trajectory[:, 0], title=f"{key}: runs {args.rows}")
-    sweep_plots.save(fig, out)
+    from . import plotting
+
+    plotting.save(fig, out)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 

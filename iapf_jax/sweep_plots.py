@@ -6,8 +6,6 @@ Nothing here plans or reads files: callers pass arrays in.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -146,18 +144,3 @@ def paths_figure(env, paths, labels, starts, title: str = "") -> Figure:
     if title:
         ax.set_title(title)
     return fig
-
-
-def save(fig: Figure, path) -> None:
-    """Writes ``fig`` to ``path`` (format from the suffix) via a temporary file and rename."""
-    import os
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}{path.suffix}")
-    try:
-        fig.savefig(tmp, dpi=130)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
