@@ -65,12 +65,13 @@ def result_record(res, index=None) -> dict:
     pick = (lambda x: np.asarray(x)) if index is None else (lambda x: np.asarray(x)[index])
     status = int(pick(res.status))
     final = pick(res.final)
+    num = lambda x: float(x) if np.isfinite(x) else None  # noqa: E731  (JSON has no inf: null)
     return {
         "status": STATUS_NAMES[status],
         "steps": int(pick(res.steps)),
-        "e_rg": float(pick(res.e_rg)),
-        "d_trav": float(pick(res.d_trav)),
-        "min_clearance": float(pick(res.min_clearance)),
+        "e_rg": num(pick(res.e_rg)),
+        "d_trav": num(pick(res.d_trav)),
+        "min_clearance": num(pick(res.min_clearance)),  # None without obstacles
         "final": [float(final[0]), float(final[1])],
     }
 
@@ -118,12 +119,31 @@ def _check_plot_path(path) -> None:
     suffix = Path(path).suffix.lower()
     if suffix not in (".png", ".pdf", ".svg"):
         raise UsageError(f"--plot {path}: the file name must end in .png, .pdf or .svg")
+    check_output_path(path, "--plot")
+
+
+def check_output_path(path, flag: str, folder: bool = False) -> None:
+    """Fails early (UsageError) when ``path`` cannot become the output file (or folder)."""
+    path = Path(path)
+    if folder:
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"{flag} {path}: exists and is not a folder")
+        return
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder, expected a file name")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: cannot create a file there ({parent} is not a writable folder)")
 
 
 def format_table(rows: list[dict], cols: list[str]) -> str:
     """A plain-text table of ``rows`` (dicts) with columns ``cols``."""
 
     def fmt(v):
+        if v is None:
+            return "-"
         if isinstance(v, float):
             return f"{v:.4f}"
         if isinstance(v, list):
@@ -139,6 +159,8 @@ def format_table(rows: list[dict], cols: list[str]) -> str:
 def _cmd_reproduce(args) -> int:
     set_precision(args.precision)
     from . import reproduce
+
+    check_output_path(args.out, "--out", folder=True)
 
     return reproduce.main(out=Path(args.out), as_json=args.json, configs=args.configs, precision=args.precision)
 
@@ -202,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (UsageError, ConfigError) as err:
         print(f"iapf: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # an output path that cannot be written, found only when writing
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"iapf: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("iapf: interrupted", file=sys.stderr)

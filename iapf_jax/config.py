@@ -89,6 +89,22 @@ def _check_keys(src: str, table: str, got: Mapping, required, optional) -> None:
             raise ConfigError(f"{src}: {table}.{k}: missing key")
 
 
+def check_start(start, env: Env, source: str, key: str = "env.start") -> None:
+    """Raises ConfigError if ``start`` (x, y) equals the goal or lies inside an obstacle."""
+    start = [float(v) for v in start]
+    goal = np.asarray(env.goal, float)
+    if start == goal.tolist():
+        raise ConfigError(f"{source}: {key}: equals env.goal {goal.tolist()}")
+    centres = np.asarray(env.obstacles, float).reshape(-1, 2)
+    if len(centres):
+        radii = np.asarray(env.obstacle_radius, float)
+        clear = np.hypot(*(np.asarray(start) - centres).T) - radii - float(env.robot_radius)
+        i = int(np.argmin(clear))
+        if clear[i] <= 0:
+            obstacle = centres[i].tolist() + ([float(radii[i])] if radii[i] else [])
+            raise ConfigError(f"{source}: {key}: {start} is inside obstacle {i} ({obstacle})")
+
+
 def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Problem:
     """Validates a parsed config (the TOML's dict) and builds a :class:`Problem`.
 
@@ -140,17 +156,10 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
         if vals[k] < 0:
             raise ConfigError(f"{src}: params.{k}: must be >= 0, got {vals[k]}")
 
-    if start == goal:
-        raise ConfigError(f"{src}: env.start: equals env.goal {goal}")
-    if len(obstacles):
-        clear = np.hypot(*(np.array(start) - centres).T) - radii - robot_radius
-        i = int(np.argmin(clear))
-        if clear[i] <= 0:
-            raise ConfigError(f"{src}: env.start: {start} is inside obstacle {i} ({obstacles[i]})")
-
     dtype = dtype or jnp.zeros(()).dtype
     params = Params(**{k: jnp.asarray(v, dtype) for k, v in vals.items()})
     env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
+    check_start(start, env, src)
     name = Path(source).stem if source != "<config>" else "config"
     return Problem(name=name, start=jnp.asarray(start, dtype), params=params, env=env, max_steps=max_steps)
 

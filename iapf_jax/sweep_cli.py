@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import STATUS_NAMES, UsageError, atomic_write_bytes, dtype_of, set_precision
+from .cli import STATUS_NAMES, UsageError, atomic_write_bytes, check_output_path, dtype_of, set_precision
 
 _MANIFEST_VERSION = 1
 _META_KEY = b"iapf_sweep"
@@ -81,7 +81,10 @@ def _out_format(out: Path, fmt: str | None) -> str:
     by_suffix = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}.get(out.suffix.lower())
     if fmt and by_suffix and fmt != by_suffix:
         raise UsageError(f"--format {fmt} does not match --out {out} (a {by_suffix} name)")
-    return fmt or by_suffix or "parquet"
+    if not fmt and not by_suffix:
+        raise UsageError(f"--out {out}: name it .parquet or .csv, or pass --format")
+    check_output_path(out, "--out")
+    return fmt or by_suffix
 
 
 def _spec(args):
@@ -198,6 +201,8 @@ def _cmd_sweep(args) -> int:
     if args.max_steps is not None and args.max_steps < 1:
         raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
     spec = _spec(args)
+    # a chunk larger than one problem's runs would only run padding
+    args.chunk = min(args.chunk, max(spec.runs, 1))
     dtype = dtype_of(args.precision)
     problems = [load_config(p, dtype) for p in args.configs]
     names = _case_names(args.configs, problems)
@@ -284,15 +289,21 @@ def read_results(path):
 
 
 def _column(table, name: str, path, flag: str):
+    import pyarrow as pa
+
     if name not in table.column_names:
         raise UsageError(f"{flag} {name}: no such column in {path} (columns: {', '.join(table.column_names)})")
-    return table.column(name).to_numpy()
+    col = table.column(name)
+    if not (pa.types.is_integer(col.type) or pa.types.is_floating(col.type)):
+        raise UsageError(f"{flag} {name}: column of {path} is not numeric ({col.type})")
+    return col.to_numpy()
 
 
 def _fig_path(args, default_suffix: str) -> Path:
     out = Path(args.out) if args.out else Path(args.results).with_name(Path(args.results).stem + default_suffix)
     if out.suffix.lower() not in _FIG_SUFFIXES:
         raise UsageError(f"--out {out}: the file name must end in .png, .pdf or .svg")
+    check_output_path(out, "--out")
     return out
 
 
@@ -360,6 +371,9 @@ def _plot_paths(args, table, meta) -> int:
 
     if args.config is None or args.rows is None:
         raise UsageError("--kind paths needs --config CFG and --rows I,J,...")
+    if meta is None:
+        raise UsageError(f"--kind paths: {args.results} has no sweep metadata (a CSV table); "
+                         "re-running its rows needs the Parquet table, which records method, options and precision")
     try:
         rows = [int(s) for s in args.rows.split(",")]
     except ValueError:

@@ -65,7 +65,7 @@ def _cmd_tune(args) -> int:
     set_precision(args.precision)
     import jax.numpy as jnp
 
-    from .config import load_config
+    from .config import check_start, load_config
     from .tune import tune
 
     dtype = dtype_of(args.precision)
@@ -73,6 +73,8 @@ def _cmd_tune(args) -> int:
     bad = [k for k in names if float(getattr(prob.params, k)) <= 0]
     if bad:
         raise UsageError(f"--params: {', '.join(bad)} must be > 0 in {args.config} to be tuned (log-space search)")
+    for s in starts or ():  # the config's own rules: not the goal, not inside an obstacle
+        check_start(s, prob.env, str(args.config), key=f"--start {s[0]:g},{s[1]:g}")
     starts_arr = jnp.asarray(starts, dtype) if starts else prob.start.reshape(1, 2)
     out = tune(
         starts_arr,
@@ -89,7 +91,7 @@ def _cmd_tune(args) -> int:
     n = starts_arr.shape[0]
     before = _side(out.before, out.before_params, names, n)
     after = _side(out.after, out.after_params, names, n)
-    gain = 1.0 - after["d_trav_mean"] / before["d_trav_mean"]
+    gain = 1.0 - after["d_trav_mean"] / before["d_trav_mean"] if before["d_trav_mean"] > 0 else None
     record = {
         "config": str(args.config),
         "name": prob.name,
@@ -120,8 +122,9 @@ def _cmd_tune(args) -> int:
             }
         )
     print(format_table(rows, ["", "status", "d_trav", "min_clearance", *_GAINS]))
+    shorter = "-" if gain is None else f"{100 * gain:.1f}%"
     print(
-        f"{prob.name}: mean D_trav {100 * gain:.1f}% shorter (grid {out.grid_size} points, "
+        f"{prob.name}: mean D_trav {shorter} shorter (grid {out.grid_size} points, "
         f"{out.candidates} iterates verified){'' if out.feasible else '; no feasible point found'}"
     )
     return 0

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -76,7 +77,36 @@ def test_reproduce_bad_config_dir(tmp_path, capsys):
 
 
 def test_console_script_runs_without_traceback(tmp_path):
-    """The installed entry point, as a user calls it, on a bad file."""
-    proc = subprocess.run([sys.executable, "-m", "iapf_jax.cli", "run", str(tmp_path / "x.toml")],
-                          capture_output=True, text=True)
+    """The installed ``iapf`` entry point (beside this Python), as a user calls it, on a bad file."""
+    script = Path(sys.executable).with_name("iapf")
+    assert script.exists(), "the project is not installed in this environment (pip install -e .)"
+    proc = subprocess.run([str(script), "run", str(tmp_path / "x.toml")], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def test_json_has_no_infinity_without_obstacles(tmp_path, capsys):
+    cfg = tmp_path / "empty.toml"
+    cfg.write_text((CFG / "e1.toml").read_text().replace("obstacles = [[5.0, 5.0]]", "obstacles = []"))
+    assert cli.main(["run", str(cfg), "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "Infinity" not in out and json.loads(out)["min_clearance"] is None
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["reproduce", "--out", "__FILE__"], "exists and is not a folder"),
+    (["run", str(CFG / "e1.toml"), "--plot", "__DIR__"], "must end in"),
+    (["run", str(CFG / "e1.toml"), "--plot", "__FILE__/x.png"], "not a writable folder"),
+    (["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/t.txt"], "name it .parquet or .csv"),
+    (["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/d.parquet"], "is a folder"),
+    (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "10,5"], "equals env.goal"),
+    (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "5,5"], "is inside obstacle 0"),
+])
+def test_bad_output_paths_and_starts_fail_before_any_work(tmp_path, capsys, argv, words):
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    (tmp_path / "d.parquet").mkdir()
+    argv = [a.replace("__FILE__", str(a_file)).replace("__DIR__", str(tmp_path)) for a in argv]
+    assert cli.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert err.count("\n") == 1 and words in err, err
+    assert not list(tmp_path.glob("*.parts"))

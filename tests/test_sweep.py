@@ -276,3 +276,14 @@ def test_cli_sweep_resume_csv_and_plots(tmp_path, capsys, monkeypatch):
 def test_cli_sweep_bad_input_exits_2_with_one_line(tmp_path, capsys, extra):
     _one_line_error(capsys, ["sweep", E1, "--out", str(tmp_path / "r.parquet"), *extra])
     assert not (tmp_path / "r.parquet").exists()
+
+
+def test_plot_rejects_text_axes_and_csv_path_reruns(tmp_path, capsys):
+    out = tmp_path / "t.csv"
+    argv = ["sweep", E1, "--set", "start_y=4.5,5", "--method", "tapf", "--max-steps", "300", "--out", str(out)]
+    assert main(argv) == 0
+    capsys.readouterr()
+    err = _one_line_error(capsys, ["plot", str(out), "--x", "config", "--y", "start_y"])
+    assert "--x config: column" in err and "is not numeric" in err
+    err = _one_line_error(capsys, ["plot", str(out), "--kind", "paths", "--config", E1, "--rows", "0,1"])
+    assert "no sweep metadata" in err
