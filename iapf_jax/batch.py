@@ -77,7 +77,7 @@ def lane_utilisation(result: Result, stats: BatchStats) -> float:
 def auto_lanes(n_obstacles: int, options: Options) -> int:
     """The default pool width per device for ``n_obstacles`` obstacles (measured; see above)."""
     unrolled = options.obstacle_loop == "unrolled" or (
-        options.obstacle_loop == "auto" and n_obstacles <= getattr(planner, "_UNROLL_MAX", 64)
+        options.obstacle_loop == "auto" and n_obstacles <= planner._UNROLL_MAX
     )
     if unrolled:
         return _UNROLLED_LANES
@@ -174,7 +174,7 @@ def plan_batch_stats(
     starts, params, env = _cast(starts, params, env)
     # The pool is a while loop (forward mode only); record buffers and the
     # reverse-mode loop kinds of ``Options.loop`` go through plain vmap(plan).
-    if engine == "vmap" or options.record or getattr(options, "loop", "while") != "while" or b == 0:
+    if engine == "vmap" or options.record or options.loop != "while" or b == 0:
         p_axes, e_axes = _axes(params, env)
         res = jax.vmap(plan, in_axes=(0, p_axes, e_axes, None))(starts, params, env, options)
         it = (jnp.max(res.steps, initial=-1) + 1).reshape(1)

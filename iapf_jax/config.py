@@ -31,7 +31,7 @@ from typing import Any, Mapping
 import jax.numpy as jnp
 import numpy as np
 
-from .types import Env, Params, make_env
+from .types import GAINS, Env, Params, make_env
 
 
 class ConfigError(ValueError):
@@ -59,7 +59,6 @@ class Problem:
 
 _ENV_REQUIRED = ("start", "goal", "obstacles")
 _ENV_OPTIONAL = ("robot_radius",)
-_GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
 _PARAMS_REQUIRED = ("xi", "eta", "r", "m", "n_aux", "c", "tol", "max_steps")
 _PARAMS_OPTIONAL = {"n_adapt": 1.0}
 
@@ -152,7 +151,7 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     for k in ("c", "tol", "r"):
         if vals[k] <= 0:
             raise ConfigError(f"{src}: params.{k}: must be > 0, got {vals[k]}")
-    for k in _GAINS:
+    for k in GAINS:
         if vals[k] < 0:
             raise ConfigError(f"{src}: params.{k}: must be >= 0, got {vals[k]}")
 

@@ -48,6 +48,7 @@ import jax.numpy as jnp
 
 from . import potentials as pot
 from .planner import _as_dtype, finish, init_state, make_step, run_loop
+from .types import GAINS as GAINS  # re-exported: the gains metric_grad differentiates
 from .types import Array, Env, Options, Params, Status
 
 
@@ -192,8 +193,6 @@ def path_metrics(
     )
 
 
-GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
-"""The gains that :func:`metric_grad` and the tuner differentiate with respect to."""
 
 
 def metric_grad(

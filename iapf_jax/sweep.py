@@ -29,10 +29,10 @@ import numpy as np
 
 from .batch import plan_batch
 from .config import ConfigError
-from .types import Env, Options, Params, Result
+from .types import GAINS, Env, Options, Params, Result
 
 # Axis names a sweep may vary: the gains of Params, the start and the goal.
-GAIN_AXES = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
+GAIN_AXES = GAINS
 POINT_AXES = ("start_x", "start_y", "goal_x", "goal_y")
 AXES = GAIN_AXES + POINT_AXES
 # Metric columns, in table order, after "config", "run" and the axis columns.

@@ -6,8 +6,9 @@ import json
 import math
 
 from .cli import STATUS_NAMES, UsageError, dtype_of, format_table, set_precision
+from .types import GAINS
 
-_GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
+_GAINS = GAINS
 
 
 def _names(text: str) -> tuple[str, ...]:

@@ -51,6 +51,11 @@ class Params(NamedTuple):
     tol: Array | float = 0.01
 
 
+# The gains of Params (the fields that are not step length or tolerance): what a
+# sweep may vary, tuning may tune and a config must keep non-negative.
+GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
+
+
 class Env(NamedTuple):
     """The world of one run (the start point is passed separately).
 
