@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import planner
-from .planner import finish, init_state, make_step, plan
+from .planner import _as_dtype, finish, init_state, make_step, plan
 from .types import Array, Env, Options, Params, Result, Status
 
 # Pool width, measured on a 2-core x86 CPU (docs/performance.md): a step costs
@@ -82,14 +82,6 @@ def auto_lanes(n_obstacles: int, options: Options) -> int:
     if unrolled:
         return _UNROLLED_LANES
     return max(1, min(_MAX_LANES, _POOL_ELEMENTS // max(n_obstacles, 1)))
-
-
-def _cast(starts, params: Params, env: Env):
-    """The dtype rule of ``plan``: the float dtype of ``starts`` sets the run's dtype."""
-    starts = jnp.asarray(starts)
-    dtype = starts.dtype if jnp.issubdtype(starts.dtype, jnp.floating) else jnp.zeros(()).dtype
-    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return cast(starts), jax.tree.map(cast, params), jax.tree.map(cast, env)
 
 
 def _axes(params: Params, env: Env):
@@ -171,7 +163,7 @@ def plan_batch_stats(
     lanes = auto_lanes(env.obstacles.shape[0], options) if lanes is None else lanes
     if lanes < 1 or segment < 1:
         raise ValueError("lanes and segment must be positive")
-    starts, params, env = _cast(starts, params, env)
+    starts, params, env = _as_dtype(starts, params, env)  # the dtype rule of plan
     # The pool is a while loop (forward mode only); record buffers and the
     # reverse-mode loop kinds of ``Options.loop`` go through plain vmap(plan).
     if engine == "vmap" or options.record or options.loop != "while" or b == 0:
