@@ -11,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+from ._io import atomic_path
 from .config import ConfigError
 
 
@@ -47,15 +48,8 @@ def dtype_of(precision: str):
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Writes ``data`` to ``path`` via a temporary file and rename (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def result_record(res, index=None) -> dict:

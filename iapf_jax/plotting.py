@@ -6,10 +6,11 @@ Nothing here plans; callers pass problems and results in.
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import matplotlib
+
+from ._io import atomic_path
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -123,14 +124,9 @@ def surfaces_figure(surfaces, titles, clip=None):
 
 def save(fig, path) -> Path:
     """Saves ``fig`` to ``path`` atomically (temporary file, then rename) and closes it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=130)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=130)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return Path(path)

@@ -14,12 +14,12 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import shutil
 import sys
 import time
 from pathlib import Path
 
+from ._io import atomic_path
 from .cli import STATUS_NAMES, UsageError, atomic_write_bytes, check_output_path, dtype_of, set_precision
 
 _MANIFEST_VERSION = 1
@@ -169,19 +169,13 @@ def _write_table(table, path: Path, fmt: str, metadata: dict) -> None:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    with atomic_path(path) as tmp:
         if fmt == "parquet":
             meta = dict(table.schema.metadata or {})
             meta[_META_KEY] = json.dumps(metadata).encode()
             pq.write_table(table.replace_schema_metadata(meta), tmp)
         else:
             pacsv.write_csv(table, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _cmd_sweep(args) -> int:
