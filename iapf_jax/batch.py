@@ -267,7 +267,7 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
         p, goal, _ = lane_inputs(pool.lane)
         k, st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pool.state)
         done = st.status != Status.RUNNING
-        res = jax.vmap(lambda s, g: finish(s, env._replace(goal=g), options), in_axes=(0, e_axes.goal))(st, goal)
+        res = jax.vmap(lambda s: finish(s, options))(st)
         dest = jnp.where(done & (pool.lane < n), pool.lane, n)
         out = Result(*(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pool.out, res)))
         new = pool.next_run + jnp.cumsum(done, dtype=jnp.int32) - 1

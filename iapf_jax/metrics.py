@@ -159,7 +159,7 @@ def path_metrics(
     acc0 = _Acc(prev=start, soft_clear=soft_clear_at(start), soft_goal=pot.safe_norm(start - env.goal))
     carry = (init_state(start, options), acc0)
     st, acc = run_loop(body, carry, lambda c: c[0].status == Status.RUNNING, options)
-    res = finish(st, env, options)
+    res = finish(st, options)
 
     # the crossing of the last move with the tolerance circle (mask the input)
     seg = st.q - acc.prev

@@ -178,7 +178,7 @@ def init_state(start: Array, options: Options) -> _State:
     )
 
 
-def finish(st: _State, env: Env, options: Options) -> Result:
+def finish(st: _State, options: Options) -> Result:
     """The :class:`Result` of a final loop state."""
     traj = forces = None
     if options.record:
@@ -226,7 +226,7 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options()) -
     start, params, env = _as_dtype(start, params, env)
     step_fun = make_step(params, env, options)
     st = run_loop(step_fun, init_state(start, options), lambda st: st.status == Status.RUNNING, options)
-    return finish(st, env, options)
+    return finish(st, options)
 
 
 def checkpoint_block(n_iter: int) -> int:
