@@ -53,9 +53,10 @@ from iapf_jax.types import make_env  # noqa: E402
 
 ROOFLINE = Path(__file__).resolve().parents[2] / "shared" / "bench" / "roofline.sh"  # the team's C ceiling
 STATIC = ("options", "engine", "lanes", "segment", "devices")
-IMPLS = ("iapf_jax", "iapf_jax_unrolled", "jax_naive", "numba_parallel", "numpy_vectorized", "numpy_loop")
-# iapf_jax: plan_batch (the library's default engine) with Options(obstacle_loop="vectorized").
-# iapf_jax_unrolled: plan_batch with Options(obstacle_loop="unrolled") (a Python loop over obstacles).
+IMPLS = ("iapf_jax", "iapf_jax_vectorized", "jax_naive", "numba_parallel", "numpy_vectorized", "numpy_loop")
+# iapf_jax: plan_batch (the library's default engine) with Options() (obstacle_loop="auto": unrolled
+#   up to 64 obstacles).
+# iapf_jax_vectorized: plan_batch with Options(obstacle_loop="vectorized") (one op on the (N, 2) array).
 # jax_naive: jax.vmap(plan) with Options(obstacle_loop="vectorized") (plan_batch engine="vmap").
 
 
@@ -149,9 +150,9 @@ def measure_point(env_name, dtype, batch, steps, impls, repeats, budget_s, skip)
             log(f"  skip {impl}: too slow at batch {batch:,} (a Python loop per run; run only up to 100)")
             continue
         if impl == "iapf_jax":
+            runners[impl] = jax_runner(prob, starts, xi, steps, "auto", "pool")
+        elif impl == "iapf_jax_vectorized":
             runners[impl] = jax_runner(prob, starts, xi, steps, "vectorized", "pool")
-        elif impl == "iapf_jax_unrolled":
-            runners[impl] = jax_runner(prob, starts, xi, steps, "unrolled", "pool")
         elif impl == "jax_naive":
             runners[impl] = jax_runner(prob, starts, xi, steps, "vectorized", "vmap")
         else:
@@ -214,7 +215,7 @@ def utilisation_study(n: int, max_steps: int, repeats: int):
     )
     rows, results = [], {}
     for engine in ("pool", "vmap"):
-        opts = Options(max_steps=max_steps, obstacle_loop="vectorized")
+        opts = Options(max_steps=max_steps)
         fn = jax.jit(plan_batch_stats, static_argnames=STATIC)
         t = time.perf_counter()
         compiled = fn.lower(starts, params, prob.env, options=opts, engine=engine).compile()
@@ -270,7 +271,7 @@ def obstacle_study(counts, batch: int, steps: int, repeats: int):
         obs = np.stack([5 + 30 * np.cos(ang), 5 + 30 * np.sin(ang)], 1)
         env = make_env(prob.env.goal, obs, dtype=jnp.float32)
         runners = {
-            "iapf_jax": jax_runner(prob, starts, xi, steps, "vectorized", "pool", env),
+            "iapf_jax": jax_runner(prob, starts, xi, steps, "auto", "pool", env),
             "numba_parallel": peer_runner("numba_parallel", peer_problem(prob, starts, xi, steps, env)),
         }
         times = {k: [] for k in runners}
@@ -387,8 +388,9 @@ def write_report(data: dict, readme: Path, command: str) -> None:
         "and its status, step count and final position are checked against iapf_jax's.",
         "",
         "Implementations: **iapf_jax** = `plan_batch` (default engine: refilled lane pool, sharded over the "
-        'host devices) with `Options()` (`obstacle_loop="vectorized"`, the default); **iapf_jax_unrolled** = '
-        'the same with `obstacle_loop="unrolled"` (a Python loop over obstacles); **jax_naive** = '
+        'host devices) with `Options()` (`obstacle_loop="auto"`, the default: a Python loop over obstacles up '
+        'to 64, one op on the (N, 2) array above); **iapf_jax_vectorized** = the same with '
+        '`obstacle_loop="vectorized"` (always the (N, 2) op); **jax_naive** = '
         "`jax.vmap(plan)` with the (N, 2) obstacle op; **numba_parallel** = `@njit(parallel=True)`, prange "
         "over runs; **numpy_vectorized** = NumPy over the batch, Python loop over steps; **numpy_loop** = "
         "Python loop per run (the paper's style).",
@@ -425,7 +427,7 @@ def write_report(data: dict, readme: Path, command: str) -> None:
         "## Ratios at the largest batch (same run)",
         "",
         "| env | dtype | batch | iapf_jax / numba_parallel | "
-        "iapf_jax / numpy_vectorized | iapf_jax / jax_naive | iapf_jax / iapf_jax_unrolled | agreement of peers |",
+        "iapf_jax / numpy_vectorized | iapf_jax / jax_naive | iapf_jax / iapf_jax_vectorized | agreement of peers |",
         "|---|---|---:|---:|---:|---:|---:|---|",
     ]
     for env_name in ("E6", "E1"):
@@ -440,7 +442,7 @@ def write_report(data: dict, readme: Path, command: str) -> None:
             agree = ", ".join(f"{k} {at[k]['agree_with_iapf_jax']:.4f}" for k in at if k != "iapf_jax")
             lines.append(
                 f"| {env_name} | {dtype} | {b:,} | {ratio('numba_parallel')} | {ratio('numpy_vectorized')} | "
-                f"{ratio('jax_naive')} | {ratio('iapf_jax_unrolled')} | {agree} |"
+                f"{ratio('jax_naive')} | {ratio('iapf_jax_vectorized')} | {agree} |"
             )
     lines.append("")
     rf = data.get("roofline")
@@ -603,7 +605,7 @@ def main(argv=None) -> int:
         for b in batches:
             steps = 300 if b <= 10_000 else (60 if args.quick else 100)
             log(f"{env_name} {dtype} batch {b:,} max_steps {steps}")
-            point_impls = [i for i in impls if i != "iapf_jax_unrolled" or (env_name, dtype) == ("E6", "float32")]
+            point_impls = [i for i in impls if i != "iapf_jax_vectorized" or (env_name, dtype) == ("E6", "float32")]
             rows += measure_point(env_name, dtype, b, steps, point_impls, repeats, budget, skip)
     data = {"meta": meta, "rows": rows}
     log("roofline")

@@ -8,11 +8,11 @@ written for one run and reused unchanged (``planner.init_state``,
 Two engines, each a trade-off:
 
 * ``"pool"`` (the default): a refilled lane pool. ``lanes`` runs advance
-  ``segment`` steps at a time (``jax.vmap`` of the one-run step); after each
-  segment, lanes whose run has ended hand their result back and take the next
-  pending run. A batch then costs the sum of its runs' steps, not
-  ``B x`` the slowest run, and a narrow pool is several times faster per
-  lane-step than one batched op over a wide batch.
+  ``segment`` steps at a time (``jax.vmap`` of the one-run step, a fixed
+  trip count); after each segment, lanes whose run has ended hand their result
+  back and take the next pending run. A batch then costs about the sum of its
+  runs' steps, not ``B x`` the slowest run, and the pool's (lanes,) temporaries
+  stay in cache.
   With several devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2``
   on a 2-core CPU) the runs are dealt out round-robin and each device runs its
   own pool (``jax.shard_map``, no communication).
@@ -34,16 +34,19 @@ from . import planner
 from .planner import _as_dtype, finish, init_state, make_step, plan
 from .types import Array, Env, Options, Params, Result, Status
 
-# Pool width, measured on a 2-core x86 CPU (docs/performance.md): a step costs
-# several times more per lane once its (lanes, N) temporaries exceed about 1,536
-# elements (the cliff sits between 1,536 and 2,048, in float32 and float64 alike),
-# and per-op overhead grows below about 64 lanes. So "auto" takes 1536 // N lanes
-# (at most 512) with the vectorised obstacle op and 256 with the unrolled loop.
+# Pool width, measured on a 2-core x86 CPU (docs/performance.md). With the
+# unrolled obstacle loop every temporary is a contiguous (lanes,) array and the
+# pool is flat from 512 to 4,096 lanes (E6 float32: 22-26 M steps/s); 1,024 is
+# taken. The vectorised (lanes, N) form slows down several-fold above about
+# 1,536 elements for small N (XLA:CPU's YNN reduction fusions), so it takes
+# 1536 // N lanes below 32 obstacles; from 32 on 512 lanes is faster (measured
+# 1.1-1.7x against 1536 // N at 64, 128 and 256 obstacles).
+_UNROLLED_LANES = 1024
 _POOL_ELEMENTS = 1536
 _MAX_LANES = 512
-_UNROLLED_LANES = 256
 # Segments this long make the refill (a few gathers and scatters of ``lanes``
-# rows) negligible while a finished lane idles at most ``segment - 1`` steps.
+# rows, and one force evaluation per lane for the runs it starts) small while a
+# finished lane idles at most ``segment - 1`` steps.
 DEFAULT_SEGMENT = 64
 # Below this many runs per device the batch stays on one device (a round
 # number, not tuned).
@@ -81,6 +84,8 @@ def auto_lanes(n_obstacles: int, options: Options) -> int:
     )
     if unrolled:
         return _UNROLLED_LANES
+    if n_obstacles >= 32:
+        return _MAX_LANES
     return max(1, min(_MAX_LANES, _POOL_ELEMENTS // max(n_obstacles, 1)))
 
 
@@ -240,8 +245,6 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
     """
     n, dtype = starts.shape[0], starts.dtype
     w = min(lanes, n)
-    if w == n:  # every run has a lane from the start: nothing to refill, one segment
-        segment = options.max_steps + 1
     p_axes, e_axes = _axes(params, env)
 
     def lane_inputs(lane):
@@ -250,7 +253,9 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
         return p, (env.goal[row] if e_axes.goal == 0 else env.goal), starts[row]
 
     def fresh(lane, live):
-        st = jax.vmap(lambda s: init_state(s, options))(lane_inputs(lane)[2])
+        p, goal, start = lane_inputs(lane)
+        init = lambda s, p, g: init_state(s, p, env._replace(goal=g), options)  # noqa: E731
+        st = jax.vmap(init, in_axes=(0, p_axes, e_axes.goal))(start, p, goal)
         return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
 
     def run_segment(p, goal, st):
@@ -258,14 +263,13 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
         # (eqs 20-21) are hoisted out of the step loop, as in ``plan``.
         step = make_step(p, env._replace(goal=goal), options)
 
-        def cond(c):
-            return (c[0] < segment) & (c[1].status == Status.RUNNING)
-
-        return jax.lax.while_loop(cond, lambda c: (c[0] + 1, step(c[1])), (jnp.zeros((), jnp.int32), st))
+        # a fixed trip count, not a per-lane condition: under vmap a batched
+        # while condition would add a select on every state leaf at every step
+        return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st)
 
     def body(pool: _Pool) -> _Pool:
         p, goal, _ = lane_inputs(pool.lane)
-        k, st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pool.state)
+        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pool.state)
         done = st.status != Status.RUNNING
         res = jax.vmap(lambda s: finish(s, options))(st)
         dest = jnp.where(done & (pool.lane < n), pool.lane, n)
@@ -280,7 +284,7 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
             state=st,
             next_run=pool.next_run + jnp.sum(take, dtype=jnp.int32),
             out=out,
-            iterations=pool.iterations + jnp.max(k),
+            iterations=pool.iterations + segment,
         )
 
     lane0 = jnp.arange(w, dtype=jnp.int32)

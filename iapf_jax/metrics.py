@@ -157,7 +157,7 @@ def path_metrics(
         return st_new, _Acc(prev=jnp.where(moved, st.q, acc.prev), soft_clear=soft_clear, soft_goal=soft_goal)
 
     acc0 = _Acc(prev=start, soft_clear=soft_clear_at(start), soft_goal=pot.safe_norm(start - env.goal))
-    carry = (init_state(start, options), acc0)
+    carry = (init_state(start, params, env, options), acc0)
     st, acc = run_loop(body, carry, lambda c: c[0].status == Status.RUNNING, options)
     res = finish(st, options)
 

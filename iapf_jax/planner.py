@@ -16,9 +16,11 @@ import jax.numpy as jnp
 from . import potentials as pot
 from .types import Array, Env, Options, Params, Result, Status
 
-# Above this many obstacles the "auto" obstacle loop switches to one vectorised op
-# (compile time of the unrolled loop grows with the obstacle count).
-_UNROLL_MAX = 64
+# Above this many obstacles the "auto" obstacle loop switches to one vectorised op:
+# the unrolled loop's compile time grows with the count (measured in the lane pool,
+# E6-like float32: 4 s at 16, 8 s at 32, 18 s at 64 obstacles) while its speed-up
+# fades (1.3x at 16, 1.2x at 32, 1.0x at 64; 128 unrolled is 5.6x slower).
+_UNROLL_MAX = 32
 
 
 def _as_dtype(start, params: Params, env: Env):
@@ -29,15 +31,17 @@ def _as_dtype(start, params: Params, env: Env):
 
 
 def repulsive_fn(params: Params, env: Env, options: Options):
-    """Returns ``u(q) -> (U_rep, min surface distance)`` with run constants hoisted.
+    """Returns ``u(x, y) -> (U_rep, min surface distance)`` with run constants hoisted.
 
     The adaptive r_i, eta_i (eqs 20-21) depend only on the goal and obstacles, so
     they are computed once per run here rather than at every step. With
     ``options.obstacle_loop`` "unrolled" the sum over obstacles is a Python loop
-    over the static obstacle count (under one wide ``vmap`` each obstacle's term
-    becomes one fused op over the batch); the default "vectorized" is one op on
-    the (N, 2) array, faster in ``plan_batch``'s narrow lane pool. Both forms are
-    the same function (tests check they agree).
+    over the static obstacle count (under ``vmap`` each obstacle's term becomes
+    elementwise work on contiguous (B,) arrays, which XLA:CPU fuses well);
+    "vectorized" is one op on the (N, 2) array ((B, N) temporaries and reduce
+    ops under ``vmap``); "auto" unrolls up to 64 obstacles. Both forms are the
+    same function (tests check they agree). ``u`` takes the two coordinates as
+    separate scalars (see :func:`_repulsion`).
     """
     n_obs = env.obstacles.shape[0]
     if options.method == "iapf":
@@ -49,20 +53,48 @@ def repulsive_fn(params: Params, env: Env, options: Options):
         options.obstacle_loop == "auto" and n_obs <= _UNROLL_MAX
     )
 
-    def u(q):
+    def u(x, y):
         if n_obs == 0:
-            return jnp.zeros((), q.dtype), jnp.asarray(jnp.inf, q.dtype)
+            return jnp.zeros((), x.dtype), jnp.asarray(jnp.inf, x.dtype)
+        ox, oy = env.obstacles[:, 0], env.obstacles[:, 1]
         if not unroll:
-            s = pot.surface_distances(q, env)
+            s = _norm2(x - ox, y - oy) - env.obstacle_radius
             return jnp.sum(terms(s, slice(None))), jnp.min(s)
         total, min_s = 0.0, jnp.inf
         for i in range(n_obs):
-            s = pot.safe_norm(q - env.obstacles[i]) - env.obstacle_radius[i]
+            s = _norm2(x - ox[i], y - oy[i]) - env.obstacle_radius[i]
             total = total + terms(s, i)
             min_s = jnp.minimum(min_s, s)
         return total, min_s
 
     return u
+
+
+def _repulsion(x: Array, y: Array, params: Params, env: Env, options: Options, u):
+    """(F_rep,x, F_rep,y, min S) at the point (x, y): the costly part of a step, on scalars.
+
+    The step works on the two coordinates as separate scalars, never on a (2,)
+    vector sliced apart: sums over a size-2 axis become reduce ops that split
+    XLA:CPU's fusions under a wide ``vmap``.
+    """
+    if options.force == "eq22" and options.method == "iapf":
+        f_rep = pot.iapf_repulsive_force_eq22(jnp.stack([x, y]), params, env)
+        _, min_s = u(x, y)
+        return f_rep[0], f_rep[1], min_s
+    (gx, gy), min_s = jax.grad(u, argnums=(0, 1), has_aux=True)(x, y)
+    return -gx, -gy, min_s
+
+
+def _forces(x: Array, y: Array, rx: Array, ry: Array, params: Params, env: Env, options: Options):
+    """Eqs 16-19 at (x, y) given its repulsion (rx, ry): (F_x, F_y, v, F_ynew)."""
+    fx = -params.xi * (x - env.goal[0]) + rx  # eq 16 (quadratic attraction, ERRATA 1)
+    fy = -params.xi * (y - env.goal[1]) + ry
+    if options.method == "iapf" and options.aux:
+        # eq 18 with the sign that reproduces Table III (ERRATA 3): v = F_rep,x * sigmoid
+        v = rx * jax.nn.sigmoid(fy - params.n_aux * fx)
+    else:
+        v = jnp.zeros_like(fx)
+    return fx, fy, v, fy + v
 
 
 def force_terms(q: Array, params: Params, env: Env, options: Options = Options(), u=None):
@@ -74,20 +106,24 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
     """
     if u is None:
         u = repulsive_fn(params, env, options)
-    if options.force == "eq22" and options.method == "iapf":
-        f_rep = pot.iapf_repulsive_force_eq22(q, params, env)
-        _, min_s = u(q)
-    else:
-        g, min_s = jax.grad(u, has_aux=True)(q)
-        f_rep = -g
-    f = -params.xi * (q - env.goal) + f_rep  # eq 16 (quadratic attraction, ERRATA 1)
-    fx, fy = f[0], f[1]
-    if options.method == "iapf" and options.aux:
-        # eq 18 with the sign that reproduces Table III (ERRATA 3): v = F_rep,x * sigmoid
-        v = f_rep[0] * jax.nn.sigmoid(fy - params.n_aux * fx)
-    else:
-        v = jnp.zeros_like(fx)
-    return fx, fy, v, fy + v, f_rep, min_s
+    rx, ry, min_s = _repulsion(q[0], q[1], params, env, options, u)
+    fx, fy, v, fynew = _forces(q[0], q[1], rx, ry, params, env, options)
+    return fx, fy, v, fynew, jnp.stack([rx, ry]), min_s
+
+
+def _norm2(dx: Array, dy: Array) -> Array:
+    """|(dx, dy)|, elementwise; 0 with a zero (not NaN) gradient at the origin (masked input)."""
+    sq = dx * dx + dy * dy
+    ok = sq > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+
+
+def _heading(fx: Array, fy: Array) -> tuple[Array, Array]:
+    """(cos delta, sin delta) of the force, as two scalars; see :func:`heading`."""
+    sq = fx * fx + fy * fy
+    ok = sq > 0
+    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    return jnp.where(ok, fx * inv, 1.0), fy * inv
 
 
 def heading(fx: Array, fy: Array) -> Array:
@@ -96,22 +132,33 @@ def heading(fx: Array, fy: Array) -> Array:
     Written as F/|F| (the same vector, one rounding apart) with the input masked,
     so a zero force gives (1, 0) = atan2(0, 0)'s heading and a finite gradient.
     """
-    sq = fx * fx + fy * fy
-    ok = sq > 0
-    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, sq, 1.0)), 0.0)
-    return jnp.stack([jnp.where(ok, fx * inv, 1.0), fy * inv])
+    return jnp.stack(_heading(fx, fy))
 
 
 class _State(NamedTuple):
-    q: Array  # (2,)
+    """One run's loop state: the position as two scalars (see :func:`_repulsion`)
+    and the repulsion there, computed by the step that moved to it (or by
+    :func:`init_state`), so that a step evaluates the gradient once, at its end.
+    """
+
+    x: Array  # ()
+    y: Array  # ()
+    rep: Array  # (2,) F_rep at (x, y)
+    min_s: Array  # () smallest surface distance at (x, y)
     steps: Array  # () int32
     status: Array  # () int32
     d_trav: Array  # ()
     min_clear: Array  # ()
     e_rg: Array  # () goal distance of q, computed where q is decided (the last step)
-    anchor: Array  # (2,) position at the last trap check
+    anchor_x: Array  # () position at the last trap check
+    anchor_y: Array  # ()
     traj: Array  # (max_steps + 1, 2) or (0, 2)
     forces: Array  # (max_steps, 4) or (0, 4)
+
+    @property
+    def q(self) -> Array:
+        """(2,) position."""
+        return jnp.stack([self.x, self.y], axis=-1)
 
 
 def make_step(params: Params, env: Env, options: Options):
@@ -124,35 +171,51 @@ def make_step(params: Params, env: Env, options: Options):
     window_dist = options.trap_ratio * options.trap_window * params.c
 
     def step_fun(st: _State) -> _State:
-        q = st.q
+        x, y = st.x, st.y
         running = st.status == Status.RUNNING
-        fx, fy, v, fynew, _, min_s = force_terms(q, params, env, options, u)
-        clear = min_s - env.robot_radius
-        dgoal = pot.safe_norm(q - env.goal)
+        fx, fy, v, fynew = _forces(x, y, jnp.real(st.rep), jnp.imag(st.rep), params, env, options)
+        clear = st.min_s - env.robot_radius
+        dgoal = _norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
-        trapped = check_trap & (pot.safe_norm(q - st.anchor) < window_dist)
-        status = jnp.select(
-            [~running, dgoal < params.tol, clear <= 0, trapped, st.steps >= options.max_steps],
-            [st.status, Status.REACHED, Status.COLLIDED, Status.TRAPPED, Status.MAX_STEPS],
-            Status.RUNNING,
-        ).astype(jnp.int32)
+        trapped = check_trap & (_norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
+        # the first rule that holds decides (nested where: elementwise, unlike
+        # jnp.select's argmax, so it fuses with the rest of the step)
+        status = jnp.int32(Status.RUNNING)
+        for cond, code in (
+            (st.steps >= options.max_steps, Status.MAX_STEPS),
+            (trapped, Status.TRAPPED),
+            (clear <= 0, Status.COLLIDED),
+            (dgoal < params.tol, Status.REACHED),
+        ):
+            status = jnp.where(cond, jnp.int32(code), status)
+        status = jnp.where(running, status, st.status)
         move = status == Status.RUNNING
-        q_new = jnp.where(move, q + params.c * heading(fx, fynew), q)
+        hx, hy = _heading(fx, fynew)
+        x_new = jnp.where(move, x + params.c * hx, x)
+        y_new = jnp.where(move, y + params.c * hy, y)
+        # the repulsion at the new point, for the next step: one (2,) output, so
+        # under vmap XLA:CPU gathers the gradient in one fusion rather than one
+        # per consumer (measured: 1.9x the speed of evaluating it at the start)
+        rx, ry, min_s = _repulsion(x_new, y_new, params, env, options, u)
         steps = st.steps + move.astype(jnp.int32)
         traj, forces = st.traj, st.forces
         if options.record:
-            traj = jnp.where(move, traj.at[steps].set(q_new), traj)
+            traj = jnp.where(move, traj.at[steps].set(jnp.stack([x_new, y_new])), traj)
             forces = jnp.where(move, forces.at[st.steps].set(jnp.stack([fx, fy, v, fynew])), forces)
         return _State(
-            q=q_new,
+            x=x_new,
+            y=y_new,
+            rep=jax.lax.complex(rx, ry),
+            min_s=min_s,
             steps=steps,
             status=status,
-            d_trav=st.d_trav + jnp.where(move, pot.safe_norm(q_new - q), 0.0),
+            d_trav=st.d_trav + jnp.where(move, _norm2(x_new - x, y_new - y), 0.0),
             min_clear=jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear),
             # the run ends at the q of the step that decides the status, so E_rg is
             # that step's dgoal: the same arithmetic in a batched and a single run
             e_rg=jnp.where(running, dgoal, st.e_rg),
-            anchor=jnp.where(running & check_trap, q, st.anchor),
+            anchor_x=jnp.where(running & check_trap, x, st.anchor_x),
+            anchor_y=jnp.where(running & check_trap, y, st.anchor_y),
             traj=traj,
             forces=forces,
         )
@@ -160,19 +223,24 @@ def make_step(params: Params, env: Env, options: Options):
     return step_fun
 
 
-def init_state(start: Array, options: Options) -> _State:
-    """The loop state before the first step, from ``start`` (2,)."""
+def init_state(start: Array, params: Params, env: Env, options: Options) -> _State:
+    """The loop state before the first step, from ``start`` (2,) (its repulsion included)."""
     dtype = start.dtype
+    rx, ry, min_s = _repulsion(start[0], start[1], params, env, options, repulsive_fn(params, env, options))
     n_traj = options.max_steps + 1 if options.record else 0
     n_force = options.max_steps if options.record else 0
     return _State(
-        q=start,
+        x=start[0],
+        y=start[1],
+        rep=jax.lax.complex(rx, ry),
+        min_s=min_s,
         steps=jnp.zeros((), jnp.int32),
         status=jnp.asarray(Status.RUNNING, jnp.int32),
         d_trav=jnp.zeros((), dtype),
         min_clear=jnp.asarray(jnp.inf, dtype),
         e_rg=jnp.asarray(jnp.inf, dtype),
-        anchor=start,
+        anchor_x=start[0],
+        anchor_y=start[1],
         traj=jnp.zeros((n_traj, 2), dtype).at[:1].set(start),
         forces=jnp.zeros((n_force, 4), dtype),
     )
@@ -225,7 +293,7 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options()) -
     """
     start, params, env = _as_dtype(start, params, env)
     step_fun = make_step(params, env, options)
-    st = run_loop(step_fun, init_state(start, options), lambda st: st.status == Status.RUNNING, options)
+    st = run_loop(step_fun, init_state(start, params, env, options), lambda st: st.status == Status.RUNNING, options)
     return finish(st, options)
 
 

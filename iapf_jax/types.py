@@ -113,12 +113,11 @@ class Options:
         place, or settled, nets ~0; one walking a smooth path nets ~window * c).
       record: also return the trajectory and the force trace.
       obstacle_loop: how the sum over obstacles is written (the same function;
-        a speed trade-off only): ``"vectorized"`` (default), one op on the
-        (N, 2) obstacle array; ``"unrolled"``, a Python loop over obstacles;
-        ``"auto"``, unrolled up to 64 obstacles. Measured on a 2-core CPU
-        (docs/performance.md): inside ``plan_batch``'s narrow lane pool the
-        vectorised form is about 3x faster; unrolled wins only for one wide
-        ``vmap`` (about 2x at 10^4 lanes).
+        a speed trade-off only): ``"auto"`` (default), a Python loop over the
+        obstacles up to 64 of them, one op on the (N, 2) array above (compile
+        time grows with the unrolled count); ``"unrolled"``; ``"vectorized"``.
+        Measured on a 2-core CPU (docs/performance.md): in ``plan_batch`` the
+        unrolled form is about 2x faster for E6's 12 obstacles.
       loop: the loop kind (same status, steps and metrics; a transform trade-off):
         ``"while"``: ``lax.while_loop``, stops at the outcome; jit, vmap and
         forward mode (``jvp``/``jacfwd``) only.
@@ -139,7 +138,7 @@ class Options:
     trap_window: int = 100
     trap_ratio: float = 0.1
     record: bool = False
-    obstacle_loop: str = "vectorized"
+    obstacle_loop: str = "auto"
     loop: str = "while"
 
     def __post_init__(self):

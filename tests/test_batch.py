@@ -173,9 +173,11 @@ def test_auto_lanes():
     from iapf_jax.batch import auto_lanes
 
     vec = Options(obstacle_loop="vectorized")
-    assert auto_lanes(12, vec) == 128 and auto_lanes(256, vec) == 6 and auto_lanes(1, vec) == 512
-    auto = Options(obstacle_loop="auto")  # unrolled up to 64 obstacles
-    assert auto_lanes(12, Options()) == 128 and auto_lanes(12, auto) == 256 and auto_lanes(100, auto) == 15
+    assert auto_lanes(12, vec) == 128 and auto_lanes(256, vec) == 512 and auto_lanes(1, vec) == 512
+    assert auto_lanes(31, vec) == 49
+    auto = Options()  # "auto": unrolled up to 32 obstacles
+    assert auto_lanes(12, auto) == 1024 and auto_lanes(32, auto) == 1024 and auto_lanes(33, auto) == 512
+    assert auto_lanes(100, Options(obstacle_loop="unrolled")) == 1024
 
 
 def test_scan_loop_kind_uses_vmap():
