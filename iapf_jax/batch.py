@@ -24,6 +24,7 @@ Two engines, each a trade-off:
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -51,6 +52,10 @@ DEFAULT_SEGMENT = 64
 # Below this many runs per device the batch stays on one device (a round
 # number, not tuned).
 _MIN_RUNS_PER_DEVICE = 64
+# The narrowest tail stage of the pool (see ``_pool``). Measured on the mixed E6
+# sweep of the benchmark (4,000 runs, 1,024 lanes): one stage 0.705 lane
+# utilisation; 1024/64: 0.808 (compile 4.9 s); 1024/256/64/16: 0.880 (7.9 s).
+_MIN_STAGE_LANES = 16
 # Status of a lane that holds no run (any code but RUNNING: the step passes it through).
 _IDLE = Status.MAX_STEPS
 
@@ -59,8 +64,9 @@ class BatchStats(NamedTuple):
     """Work done by the ``"pool"`` engine, to measure lane utilisation.
 
     Attributes:
-      iterations: (D,) int32 step evaluations of the whole pool, per device.
-      lanes: (D,) int32 pool width per device.
+      iterations: (D, S) int32 step evaluations of the pool per device and stage
+        (the pool narrows in stages as the last runs drain).
+      lanes: (D, S) int32 pool width per device and stage.
 
     Executed lane-steps are ``sum(iterations * lanes)`` (use int64 on the host);
     useful steps are ``sum(result.steps)``; see :func:`lane_utilisation`.
@@ -174,14 +180,14 @@ def plan_batch_stats(
     if engine == "vmap" or options.record or options.loop != "while" or b == 0:
         p_axes, e_axes = _axes(params, env)
         res = jax.vmap(plan, in_axes=(0, p_axes, e_axes, None))(starts, params, env, options)
-        it = (jnp.max(res.steps, initial=-1) + 1).reshape(1)
-        return res, BatchStats(iterations=it, lanes=jnp.full((1,), b, jnp.int32))
+        it = (jnp.max(res.steps, initial=-1) + 1).reshape(1, 1)
+        return res, BatchStats(iterations=it, lanes=jnp.full((1, 1), b, jnp.int32))
     devs = tuple(jax.devices()) if devices is None else tuple(devices)
     if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
         devs = devs[:1]
     if len(devs) == 1:
-        res, it, width = _pool(starts, params, env, jnp.asarray(b, jnp.int32), options, lanes, segment)
-        return res, BatchStats(iterations=it.reshape(1), lanes=jnp.full((1,), width, jnp.int32))
+        res, it, widths = _pool(starts, params, env, jnp.asarray(b, jnp.int32), options, lanes, segment)
+        return res, BatchStats(iterations=it[None], lanes=jnp.asarray([widths], jnp.int32))
     return _sharded(starts, params, env, options, lanes, segment, devs)
 
 
@@ -214,8 +220,8 @@ def _sharded(starts, params: Params, env: Env, options: Options, lanes: int, seg
         sq = lambda x, bx: x[0] if bx else x  # noqa: E731
         params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
         e = env._replace(goal=sq(goal, g_b))
-        res, it, width = _pool(starts[0], params, e, n_valid[0], options, lanes, segment)
-        return jax.tree.map(lambda x: x[None], res), it[None], jnp.full((1,), width, jnp.int32)
+        res, it, widths = _pool(starts[0], params, e, n_valid[0], options, lanes, segment)
+        return jax.tree.map(lambda x: x[None], res), it[None], jnp.asarray([widths], jnp.int32)
 
     res_spec = Result(*(P("runs") for _ in range(6)))
     fn = jax.shard_map(
@@ -241,7 +247,8 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
     """Runs ``n_valid`` of the ``n`` rows of ``starts`` (n, 2) on one refilled lane pool.
 
     Returns:
-      (Result with leaves (n, ...), iterations () int32, pool width (a Python int)).
+      (Result with leaves (n, ...), iterations (S,) int32 per stage, the S stage
+      widths (Python ints)).
     """
     n, dtype = starts.shape[0], starts.dtype
     w = min(lanes, n)
@@ -267,13 +274,16 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
         # while condition would add a select on every state leaf at every step
         return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st)
 
-    def body(pool: _Pool) -> _Pool:
+    def body(pool: _Pool, refill: bool = True) -> _Pool:
         p, goal, _ = lane_inputs(pool.lane)
         st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pool.state)
         done = st.status != Status.RUNNING
         res = jax.vmap(lambda s: finish(s, options))(st)
         dest = jnp.where(done & (pool.lane < n), pool.lane, n)
         out = Result(*(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pool.out, res)))
+        if not refill:  # tail stages: nothing is pending; a finished lane goes idle
+            lane = jnp.where(done, n, pool.lane)
+            return pool._replace(lane=lane, state=st, out=out, iterations=pool.iterations + segment)
         new = pool.next_run + jnp.cumsum(done, dtype=jnp.int32) - 1
         take = done & (new < n_valid)
         lane = jnp.where(done, jnp.where(take, new, n), pool.lane)
@@ -305,5 +315,30 @@ def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: in
         out=out0,
         iterations=jnp.zeros((), jnp.int32),
     )
-    pool = jax.lax.while_loop(lambda pl: jnp.any(pl.lane < n), body, pool)
-    return pool.out, pool.iterations, w
+    # The tail: once no run is pending and the live lanes fit a pool a quarter as
+    # wide, they are moved to one (stable order), so the last runs do not drain a
+    # wide pool of idle lanes. The last stage runs until every lane is idle.
+    widths = _stage_widths(w)
+    iterations = []
+    for k, width in enumerate(widths):
+        if k:
+            order = jnp.argsort(pool.lane >= n, stable=True)[:width]
+            pool = pool._replace(lane=pool.lane[order], state=jax.tree.map(lambda a, o=order: a[o], pool.state))
+        nxt = widths[k + 1] if k + 1 < len(widths) else 0
+
+        def cond(pl, nxt=nxt):
+            live = pl.lane < n
+            return jnp.any(live) & ((pl.next_run < n_valid) | (jnp.sum(live) > nxt))
+
+        stage_body = functools.partial(body, refill=k == 0)  # later stages start when nothing is pending
+        pool = jax.lax.while_loop(cond, stage_body, pool._replace(iterations=jnp.zeros((), jnp.int32)))
+        iterations.append(pool.iterations)
+    return pool.out, jnp.stack(iterations), widths
+
+
+def _stage_widths(w: int) -> tuple[int, ...]:
+    """Pool widths of the successive stages: ``w``, then a quarter each time, down to 16 lanes."""
+    widths = [w]
+    while widths[-1] // 4 >= _MIN_STAGE_LANES:
+        widths.append(widths[-1] // 4)
+    return tuple(widths)

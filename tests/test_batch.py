@@ -97,7 +97,7 @@ def test_uneven_batches_sharded_and_not(b):
 def test_default_sharding_splits_large_batches():
     starts, params, env = _problem(300, jnp.float64, seed=3)
     res, stats = stats_jit(starts, params, env, OPTS)
-    assert stats.iterations.shape == (len(jax.devices()),)
+    assert stats.iterations.shape[0] == len(jax.devices()) and stats.lanes.shape == stats.iterations.shape
     _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
 
 
@@ -191,3 +191,15 @@ def test_scan_loop_kind_uses_vmap():
         batch_jit(starts, params, env, opts),
         batch_jit(starts, params, env, OPTS.__class__(max_steps=60, trap_window=40), engine="vmap"),
     )
+
+
+def test_pool_narrows_for_the_tail_and_matches_vmap():
+    from iapf_jax.batch import lane_utilisation
+
+    starts, params, env = _problem(200, jnp.float64, seed=7)
+    one = tuple(jax.devices()[:1])
+    res, stats = stats_jit(starts, params, env, OPTS, lanes=64, segment=8, devices=one)
+    assert np.asarray(stats.lanes).tolist() == [[64, 16]]
+    assert np.all(np.asarray(stats.iterations) > 0)  # the 16-lane stage ran
+    _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
+    assert 0.0 < lane_utilisation(res, stats) <= 1.0
