@@ -25,6 +25,7 @@ Two engines, each a trade-off:
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import jax
@@ -45,10 +46,21 @@ from .types import Array, Env, Options, Params, Result, Status
 _UNROLLED_LANES = 1024
 _POOL_ELEMENTS = 1536
 _MAX_LANES = 512
-# Segments this long make the refill (a few gathers and scatters of ``lanes``
-# rows, and one force evaluation per lane for the runs it starts) small while a
-# finished lane idles at most ``segment - 1`` steps.
-DEFAULT_SEGMENT = 64
+# Steps between refills. A finished lane idles for the rest of its segment (about
+# segment / 2 steps per run) and each refill costs the pool a few lane-steps per
+# lane (the new runs' first force evaluation, the result scatter), so the best
+# segment grows like sqrt(run length); runs are at most max_steps + 1 long.
+# Measured, E6 float32, 1,024 lanes: 10^5 runs of 101 steps: 18.9 / 20.2 / 22.3 /
+# 19.9 M steps/s with segments 64 / 32 / 16 / 8; a mixed sweep of runs up to
+# 3,000 steps: 25.1 / 25.1 / 20.8 with 64 / 32 / 16.
+_SEGMENT_MIN, _SEGMENT_MAX = 16, 64
+
+
+def auto_segment(max_steps: int) -> int:
+    """The default segment: the power of two nearest sqrt(5 max_steps), in [16, 64]."""
+    return int(min(_SEGMENT_MAX, max(_SEGMENT_MIN, 2 ** round(math.log2(math.sqrt(5 * max_steps))))))
+
+
 # Below this many runs per device the batch stays on one device (a round
 # number, not tuned).
 _MIN_RUNS_PER_DEVICE = 64
@@ -121,7 +133,7 @@ def plan_batch(
     *,
     engine: str = "pool",
     lanes: int | None = None,
-    segment: int = DEFAULT_SEGMENT,
+    segment: int | None = None,
     devices=None,
 ) -> Result:
     """Plans B runs at once; run b's result is ``plan(starts[b], params[b], env[b], options)``.
@@ -140,7 +152,8 @@ def plan_batch(
         (``Options.loop``, for reverse mode), it uses ``"vmap"``.
       lanes: pool width per device (``"pool"`` only; capped at the runs per
         device); None: chosen from the obstacle count, see :func:`auto_lanes`.
-      segment: steps between refills (``"pool"`` only).
+      segment: steps between refills (``"pool"`` only); None: from
+        ``options.max_steps``, see :func:`auto_segment`.
       devices: a tuple of devices to split the batch over; None: all of
         ``jax.devices()`` when there are at least 64 runs per device, else one.
 
@@ -160,7 +173,7 @@ def plan_batch_stats(
     *,
     engine: str = "pool",
     lanes: int | None = None,
-    segment: int = DEFAULT_SEGMENT,
+    segment: int | None = None,
     devices=None,
 ) -> tuple[Result, BatchStats]:
     """:func:`plan_batch`, also returning the :class:`BatchStats` of the work done.
@@ -172,6 +185,7 @@ def plan_batch_stats(
         raise ValueError(f"engine must be 'pool' or 'vmap', got {engine!r}")
     b = _check(starts, params, env)
     lanes = auto_lanes(env.obstacles.shape[0], options) if lanes is None else lanes
+    segment = auto_segment(options.max_steps) if segment is None else segment
     if lanes < 1 or segment < 1:
         raise ValueError("lanes and segment must be positive")
     starts, params, env = _as_dtype(starts, params, env)  # the dtype rule of plan

@@ -203,3 +203,9 @@ def test_pool_narrows_for_the_tail_and_matches_vmap():
     assert np.all(np.asarray(stats.iterations) > 0)  # the 16-lane stage ran
     _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
     assert 0.0 < lane_utilisation(res, stats) <= 1.0
+
+
+def test_auto_segment_follows_max_steps():
+    from iapf_jax.batch import auto_segment
+
+    assert [auto_segment(m) for m in (1, 100, 300, 1000, 5000)] == [16, 16, 32, 64, 64]
