@@ -55,7 +55,7 @@ ROOFLINE = Path(__file__).resolve().parents[2] / "shared" / "bench" / "roofline.
 STATIC = ("options", "engine", "lanes", "segment", "devices")
 IMPLS = ("iapf_jax", "iapf_jax_vectorized", "jax_naive", "numba_parallel", "numpy_vectorized", "numpy_loop")
 # iapf_jax: plan_batch (the library's default engine) with Options() (obstacle_loop="auto": unrolled
-#   up to 64 obstacles).
+#   up to 32 obstacles).
 # iapf_jax_vectorized: plan_batch with Options(obstacle_loop="vectorized") (one op on the (N, 2) array).
 # jax_naive: jax.vmap(plan) with Options(obstacle_loop="vectorized") (plan_batch engine="vmap").
 
@@ -389,7 +389,7 @@ def write_report(data: dict, readme: Path, command: str) -> None:
         "",
         "Implementations: **iapf_jax** = `plan_batch` (default engine: refilled lane pool, sharded over the "
         'host devices) with `Options()` (`obstacle_loop="auto"`, the default: a Python loop over obstacles up '
-        'to 64, one op on the (N, 2) array above); **iapf_jax_vectorized** = the same with '
+        'to 32, one op on the (N, 2) array above); **iapf_jax_vectorized** = the same with '
         '`obstacle_loop="vectorized"` (always the (N, 2) op); **jax_naive** = '
         "`jax.vmap(plan)` with the (N, 2) obstacle op; **numba_parallel** = `@njit(parallel=True)`, prange "
         "over runs; **numpy_vectorized** = NumPy over the batch, Python loop over steps; **numpy_loop** = "

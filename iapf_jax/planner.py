@@ -39,7 +39,7 @@ def repulsive_fn(params: Params, env: Env, options: Options):
     over the static obstacle count (under ``vmap`` each obstacle's term becomes
     elementwise work on contiguous (B,) arrays, which XLA:CPU fuses well);
     "vectorized" is one op on the (N, 2) array ((B, N) temporaries and reduce
-    ops under ``vmap``); "auto" unrolls up to 64 obstacles. Both forms are the
+    ops under ``vmap``); "auto" unrolls up to ``_UNROLL_MAX`` (32) obstacles. Both forms are the
     same function (tests check they agree). ``u`` takes the two coordinates as
     separate scalars (see :func:`_repulsion`).
     """
@@ -143,7 +143,7 @@ class _State(NamedTuple):
 
     x: Array  # ()
     y: Array  # ()
-    rep: Array  # (2,) F_rep at (x, y)
+    rep: Array  # () complex: F_rep,x + i F_rep,y at (x, y)
     min_s: Array  # () smallest surface distance at (x, y)
     steps: Array  # () int32
     status: Array  # () int32
@@ -193,9 +193,11 @@ def make_step(params: Params, env: Env, options: Options):
         hx, hy = _heading(fx, fynew)
         x_new = jnp.where(move, x + params.c * hx, x)
         y_new = jnp.where(move, y + params.c * hy, y)
-        # the repulsion at the new point, for the next step: one (2,) output, so
-        # under vmap XLA:CPU gathers the gradient in one fusion rather than one
-        # per consumer (measured: 1.9x the speed of evaluating it at the start)
+        # the repulsion at the new point, for the next step, carried as ONE complex
+        # value: under vmap XLA:CPU then computes the whole gradient in one fusion
+        # whose real and imaginary parts share every intermediate (as two outputs,
+        # or a (2,) stack, it is recomputed per output; docs/performance.md:
+        # 16.2 against 10.0 and 6.9 M lane-steps/s per core)
         rx, ry, min_s = _repulsion(x_new, y_new, params, env, options, u)
         steps = st.steps + move.astype(jnp.int32)
         traj, forces = st.traj, st.forces

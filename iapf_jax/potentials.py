@@ -22,12 +22,7 @@ _MIN_DIST = 1e-6
 
 def safe_norm(x: Array, axis: int = -1) -> Array:
     """Euclidean norm whose gradient is 0 (not NaN) at x == 0."""
-    if axis in (-1, x.ndim - 1) and x.shape[-1] <= 4:
-        # an explicit sum over the few coordinates, not a reduce op: under a
-        # wide vmap it fuses with its neighbours (XLA:CPU splits at reduces)
-        sq = sum(x[..., k] * x[..., k] for k in range(x.shape[-1]))
-    else:
-        sq = jnp.sum(x * x, axis=axis)
+    sq = jnp.sum(x * x, axis=axis)
     ok = sq > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
 
