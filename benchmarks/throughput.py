@@ -561,7 +561,7 @@ def write_report(data: dict, readme: Path, command: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="batches up to 1e5, fewer repeats (about two minutes)")
+    ap.add_argument("--quick", action="store_true", help="batches up to 1e5, fewer points and repeats (about three minutes on 2 cores)")
     ap.add_argument("--out", type=Path, default=None, help="JSON output (default benchmarks/results[-quick].json)")
     ap.add_argument("--readme", type=Path, default=HERE / "README.md", help="markdown report (default: %(default)s)")
     ap.add_argument("--impls", default=",".join(IMPLS), help="comma-separated subset of " + ",".join(IMPLS))
@@ -589,9 +589,9 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
     if args.quick:
         plan_ = {
-            ("E6", "float32"): [1, 100, 10_000, 100_000],
-            ("E6", "float64"): [1, 10_000],
-            ("E1", "float32"): [1, 10_000],
+            ("E6", "float32"): [1, 10_000, 100_000],
+            ("E6", "float64"): [10_000],
+            ("E1", "float32"): [10_000],
             ("E1", "float64"): [10_000],
         }
         repeats, budget = 3, 12.0
@@ -613,7 +613,7 @@ def main(argv=None) -> int:
     log("lane utilisation")
     data["utilisation"] = utilisation_study(4000 if args.quick else 40_000, 3000, 2 if args.quick else 5)
     log("obstacle count")
-    counts = [1, 4, 16, 64, 256] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128, 256]
+    counts = [1, 16, 64, 256] if args.quick else [1, 2, 4, 8, 16, 32, 64, 128, 256]
     data["obstacles"] = obstacle_study(counts, 4096 if args.quick else 16384, 100, 3 if args.quick else 5)
     log("single run")
     data["single_run"] = single_run_check()
