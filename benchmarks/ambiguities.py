@@ -18,7 +18,7 @@ import iapf_jax as ia  # noqa: E402
 from iapf_jax import planner, reproduce  # noqa: E402
 
 PROBLEMS = reproduce.load_paper_problems(dtype=jnp.float64)
-_FORCE_TERMS = planner.force_terms
+_FORCES = planner._forces  # the step's eqs 16-19 (make_step and force_terms call it)
 
 
 @contextlib.contextmanager
@@ -44,17 +44,17 @@ def run_all(tag, params_of=lambda p: p.params, opts=None):
 
 
 def _with_v(v_of):
-    def force_terms(q, params, env, options=None, u=None):
-        fx, fy, _, _, f_rep, min_s = _FORCE_TERMS(q, params, env, options or ia.Options(), u)
-        v = v_of(fx, fy, f_rep, params)
-        return fx, fy, v, fy + v, f_rep, min_s
+    def forces(x, y, rx, ry, params, env, options):
+        fx, fy, _, _ = _FORCES(x, y, rx, ry, params, env, options)
+        v = v_of(fx, fy, rx, params)
+        return fx, fy, v, fy + v
 
-    return force_terms
+    return forces
 
 
 def _atan_heading(fx, fy):
     d = jnp.arctan(fy / fx)
-    return jnp.stack([jnp.cos(d), jnp.sin(d)])
+    return jnp.cos(d), jnp.sin(d)
 
 
 def main():
@@ -68,13 +68,13 @@ def main():
     run_all("T-APF", opts=ia.Options(method="tapf"))
     run_all("I-APF without v", opts=ia.Options(aux=False))
     run_all("eq 22 as printed", opts=ia.Options(force="eq22"))
-    literal = _with_v(lambda fx, fy, fr, p: -fr[0] * jax.nn.sigmoid(fy - p.n_aux * fx))
-    with swapped("force_terms", literal):
+    literal = _with_v(lambda fx, fy, rx, p: -rx * jax.nn.sigmoid(fy - p.n_aux * fx))
+    with swapped("_forces", literal):
         run_all("literal sign of v (eq 18)")
-    gate = _with_v(lambda fx, fy, fr, p: jnp.where(fy < p.n_aux * fx, fr[0], 0.0))
-    with swapped("force_terms", gate):
+    gate = _with_v(lambda fx, fy, rx, p: jnp.where(fy < p.n_aux * fx, rx, 0.0))
+    with swapped("_forces", gate):
         run_all("hard gate: v = F_rep,x if F_y<nF_x")
-    with swapped("heading", _atan_heading):
+    with swapped("_heading", _atan_heading):
         run_all("atan(F_y/F_x) heading")
         run_all("atan heading, T-APF", opts=ia.Options(method="tapf"))
 

@@ -561,7 +561,7 @@ def write_report(data: dict, readme: Path, command: str) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="batches up to 1e5, fewer points and repeats (about three minutes on 2 cores)")
+    ap.add_argument("--quick", action="store_true", help="batches up to 1e5, fewer points and repeats (about 3 min)")
     ap.add_argument("--out", type=Path, default=None, help="JSON output (default benchmarks/results[-quick].json)")
     ap.add_argument("--readme", type=Path, default=HERE / "README.md", help="markdown report (default: %(default)s)")
     ap.add_argument("--impls", default=",".join(IMPLS), help="comma-separated subset of " + ",".join(IMPLS))

@@ -254,7 +254,7 @@ class _Pool(NamedTuple):
     state: object  # planner._State with a leading (W,) axis
     next_run: Array  # () int32 first run not yet handed to a lane
     out: Result  # leaves (n, ...): the results written so far
-    iterations: Array  # () int32 pool step evaluations so far
+    iterations: Array  # () int32 pool step evaluations so far in the current stage
 
 
 def _pool(starts, params: Params, env: Env, n_valid, options: Options, lanes: int, segment: int):

@@ -126,6 +126,19 @@ def _heading(fx: Array, fy: Array) -> tuple[Array, Array]:
     return jnp.where(ok, fx * inv, 1.0), fy * inv
 
 
+def _pack(rx: Array, ry: Array) -> Array:
+    """The carried repulsion: one complex value for float32/float64 (see ``make_step``), else a (2,) stack."""
+    if rx.dtype in (jnp.float32, jnp.float64):
+        return jax.lax.complex(rx, ry)
+    return jnp.stack([rx, ry])  # float16 / bfloat16 have no complex type
+
+
+def _unpack(rep: Array) -> tuple[Array, Array]:
+    if jnp.iscomplexobj(rep):
+        return jnp.real(rep), jnp.imag(rep)
+    return rep[0], rep[1]
+
+
 def heading(fx: Array, fy: Array) -> Array:
     """Unit vector (cos delta, sin delta), delta = atan2(fy, fx) (eqs 10-11, ERRATA 8).
 
@@ -143,7 +156,7 @@ class _State(NamedTuple):
 
     x: Array  # ()
     y: Array  # ()
-    rep: Array  # () complex: F_rep,x + i F_rep,y at (x, y)
+    rep: Array  # () complex F_rep,x + i F_rep,y at (x, y) ((2,) for float16/bfloat16)
     min_s: Array  # () smallest surface distance at (x, y)
     steps: Array  # () int32
     status: Array  # () int32
@@ -173,7 +186,7 @@ def make_step(params: Params, env: Env, options: Options):
     def step_fun(st: _State) -> _State:
         x, y = st.x, st.y
         running = st.status == Status.RUNNING
-        fx, fy, v, fynew = _forces(x, y, jnp.real(st.rep), jnp.imag(st.rep), params, env, options)
+        fx, fy, v, fynew = _forces(x, y, *_unpack(st.rep), params, env, options)
         clear = st.min_s - env.robot_radius
         dgoal = _norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
@@ -207,7 +220,7 @@ def make_step(params: Params, env: Env, options: Options):
         return _State(
             x=x_new,
             y=y_new,
-            rep=jax.lax.complex(rx, ry),
+            rep=_pack(rx, ry),
             min_s=min_s,
             steps=steps,
             status=status,
@@ -234,7 +247,7 @@ def init_state(start: Array, params: Params, env: Env, options: Options) -> _Sta
     return _State(
         x=start[0],
         y=start[1],
-        rep=jax.lax.complex(rx, ry),
+        rep=_pack(rx, ry),
         min_s=min_s,
         steps=jnp.zeros((), jnp.int32),
         status=jnp.asarray(Status.RUNNING, jnp.int32),

@@ -114,7 +114,7 @@ class Options:
       record: also return the trajectory and the force trace.
       obstacle_loop: how the sum over obstacles is written (the same function;
         a speed trade-off only): ``"auto"`` (default), a Python loop over the
-        obstacles up to 64 of them, one op on the (N, 2) array above (compile
+        obstacles up to 32 of them, one op on the (N, 2) array above (compile
         time grows with the unrolled count); ``"unrolled"``; ``"vectorized"``.
         Measured on a 2-core CPU (docs/performance.md): in ``plan_batch`` the
         unrolled form is about 2x faster for E6's 12 obstacles.

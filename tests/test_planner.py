@@ -181,3 +181,12 @@ def test_properties_on_random_environments(run):
     # no earlier point was already within tol or inside an obstacle
     assert np.all(np.linalg.norm(traj[:-1] - np.asarray(goal), axis=1) >= 0.02)
     assert np.all(d[:-1] > 0)
+
+
+def test_half_precision_runs_in_its_own_dtype():
+    # float16 has no complex type: the carried repulsion falls back to a (2,) stack
+    p = _problem("e1")
+    start = jnp.asarray([0.0, 5.0], jnp.float16)
+    res = jax.jit(ia.plan, static_argnames="options")(start, p.params, p.env, ia.Options())
+    assert res.final.dtype == jnp.float16 and res.e_rg.dtype == jnp.float16
+    assert int(res.status) in (Status.REACHED, Status.TRAPPED) and int(res.steps) > 0
