@@ -74,6 +74,19 @@ def _adaptive(p: Problem, r, eta, n_adapt):
     return r_i.astype(p.dtype), eta_i.astype(p.dtype)
 
 
+def _repulsion_coef(nrm, radius, m, r_i, eta_i, f):
+    """Surface distances s and the coefficient of d = q - o in the I-APF force, for any broadcast shape.
+
+    F_rep = -sum_i coef_i d_i, coef = dU/dS / |d|, written out by hand (the peers do not use autodiff).
+    """
+    s = nrm - radius
+    s_safe = np.maximum(s, f(_MIN_DIST))
+    sig = _sigmoid(-m * (s_safe - r_i))
+    du = 0.5 * eta_i * (-m * sig * (1 - sig) / s_safe - sig / (s_safe * s_safe))
+    du = np.where(s > _MIN_DIST, du, f(0))
+    return s, np.where(nrm > 0, du / np.where(nrm > 0, nrm, f(1)), f(0))
+
+
 def numpy_loop(p: Problem) -> dict:
     """One run after the other, a Python loop over steps, NumPy per step."""
     b = p.starts.shape[0]
@@ -90,13 +103,7 @@ def numpy_loop(p: Problem) -> dict:
         n, st = 0, RUNNING
         while True:
             d = q - p.obstacles
-            nrm = np.sqrt(np.sum(d * d, axis=1))
-            s = nrm - p.obstacle_radius
-            s_safe = np.maximum(s, f(_MIN_DIST))
-            sig = _sigmoid(-m * (s_safe - r_i))
-            du = 0.5 * eta_i * (-m * sig * (1 - sig) / s_safe - sig / (s_safe * s_safe))
-            du = np.where(s > _MIN_DIST, du, f(0))
-            coef = np.where(nrm > 0, du / np.where(nrm > 0, nrm, f(1)), f(0))
+            s, coef = _repulsion_coef(np.sqrt(np.sum(d * d, axis=1)), p.obstacle_radius, m, r_i, eta_i, f)
             f_rep = -np.sum(coef[:, None] * d, axis=0)
             fx, fy = -xi * (q - p.goal) + f_rep
             fynew = fy + f_rep[0] * _sigmoid(fy - n_aux * fx)
@@ -137,13 +144,7 @@ def numpy_vectorized(p: Problem) -> dict:
     n = 0
     while True:
         d = q[:, None, :] - p.obstacles  # (B, N, 2)
-        nrm = np.sqrt(np.sum(d * d, axis=2))
-        s = nrm - p.obstacle_radius
-        s_safe = np.maximum(s, f(_MIN_DIST))
-        sig = _sigmoid(-m * (s_safe - r_i))
-        du = 0.5 * eta_i * (-m * sig * (1 - sig) / s_safe - sig / (s_safe * s_safe))
-        du = np.where(s > _MIN_DIST, du, f(0))
-        coef = np.where(nrm > 0, du / np.where(nrm > 0, nrm, f(1)), f(0))
+        s, coef = _repulsion_coef(np.sqrt(np.sum(d * d, axis=2)), p.obstacle_radius, m, r_i, eta_i, f)
         f_rep = -np.sum(coef[:, :, None] * d, axis=1)  # (B, 2)
         force = -xi * (q - p.goal) + f_rep
         fx, fy = force[:, 0], force[:, 1]

@@ -97,10 +97,7 @@ def lane_utilisation(result: Result, stats: BatchStats) -> float:
 
 def auto_lanes(n_obstacles: int, options: Options) -> int:
     """The default pool width per device for ``n_obstacles`` obstacles (measured; see above)."""
-    unrolled = options.obstacle_loop == "unrolled" or (
-        options.obstacle_loop == "auto" and n_obstacles <= planner._UNROLL_MAX
-    )
-    if unrolled:
+    if planner.unrolls(n_obstacles, options):
         return _UNROLLED_LANES
     if n_obstacles >= 32:
         return _MAX_LANES

@@ -30,6 +30,11 @@ def _as_dtype(start, params: Params, env: Env):
     return cast(start), jax.tree.map(cast, params), jax.tree.map(cast, env)
 
 
+def unrolls(n_obstacles: int, options: Options) -> bool:
+    """Whether ``options.obstacle_loop`` writes the sum over ``n_obstacles`` as an unrolled loop."""
+    return options.obstacle_loop == "unrolled" or (options.obstacle_loop == "auto" and n_obstacles <= _UNROLL_MAX)
+
+
 def repulsive_fn(params: Params, env: Env, options: Options):
     """Returns ``u(x, y) -> (U_rep, min surface distance)`` with run constants hoisted.
 
@@ -49,9 +54,7 @@ def repulsive_fn(params: Params, env: Env, options: Options):
         terms = lambda s, i: pot.iapf_repulsive_terms(s, r_i[i], eta_i[i], params.m)  # noqa: E731
     else:
         terms = lambda s, i: pot.tapf_repulsive_terms(s, params.r, params.eta)  # noqa: E731
-    unroll = options.obstacle_loop == "unrolled" or (
-        options.obstacle_loop == "auto" and n_obs <= _UNROLL_MAX
-    )
+    unroll = unrolls(n_obs, options)
 
     def u(x, y):
         if n_obs == 0:
@@ -112,10 +115,8 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
 
 
 def _norm2(dx: Array, dy: Array) -> Array:
-    """|(dx, dy)|, elementwise; 0 with a zero (not NaN) gradient at the origin (masked input)."""
-    sq = dx * dx + dy * dy
-    ok = sq > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    """|(dx, dy)|, elementwise (no reduce op); 0 with a zero gradient at the origin."""
+    return pot.safe_sqrt(dx * dx + dy * dy)
 
 
 def _heading(fx: Array, fy: Array) -> tuple[Array, Array]:

@@ -20,11 +20,15 @@ from .types import Array, Env, Params
 _MIN_DIST = 1e-6
 
 
-def safe_norm(x: Array, axis: int = -1) -> Array:
-    """Euclidean norm whose gradient is 0 (not NaN) at x == 0."""
-    sq = jnp.sum(x * x, axis=axis)
+def safe_sqrt(sq: Array) -> Array:
+    """sqrt of a squared norm ``sq`` >= 0, with a gradient of 0 (not NaN) at 0 (masked input)."""
     ok = sq > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+
+
+def safe_norm(x: Array, axis: int = -1) -> Array:
+    """Euclidean norm whose gradient is 0 (not NaN) at x == 0."""
+    return safe_sqrt(jnp.sum(x * x, axis=axis))
 
 
 def surface_distances(q: Array, env: Env) -> Array:
