@@ -2,11 +2,8 @@
 
 Runs E1-E6 in float64 under each alternative reading and prints status/steps/E_rg per
 environment. Alternatives that need another formula (sign of v, hard gate, atan heading)
-swap one function of ``iapf_jax.planner`` for the duration of a run: a study script,
-not an API. Usage: python benchmarks/ambiguities.py
+are :class:`iapf_jax.planner.Rules` passed to ``plan``. Usage: python benchmarks/ambiguities.py
 """
-
-import contextlib
 
 import jax
 
@@ -15,46 +12,35 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import iapf_jax as ia  # noqa: E402
-from iapf_jax import planner, reproduce  # noqa: E402
+from iapf_jax.planner import Rules  # noqa: E402
 
-PROBLEMS = reproduce.load_paper_problems(dtype=jnp.float64)
-_FORCES = planner._forces  # the step's eqs 16-19 (make_step and force_terms call it)
-
-
-@contextlib.contextmanager
-def swapped(name, fn):
-    """Replaces ``planner.<name>`` by ``fn`` inside the block (and drops compiled code)."""
-    old = getattr(planner, name)
-    setattr(planner, name, fn)
-    jax.clear_caches()
-    try:
-        yield
-    finally:
-        setattr(planner, name, old)
-        jax.clear_caches()
+PROBLEMS = ia.load_paper_problems(dtype=jnp.float64)
 
 
-def run_all(tag, params_of=lambda p: p.params, opts=None):
+# The alternative formulas, module-level so that each Rules is hashable and compiles once.
+def literal_aux(fx, fy, rx, ry, params):
+    """Eq 18 with the sign as printed: v = -F_rep,x sigmoid(F_y - n F_x)."""
+    return -rx * jax.nn.sigmoid(fy - params.n_aux * fx)
+
+
+def gate_aux(fx, fy, rx, ry, params):
+    """A hard gate instead of the sigmoid: v = F_rep,x where F_y < n F_x, else 0."""
+    return jnp.where(fy < params.n_aux * fx, rx, 0.0)
+
+
+def atan_heading(fx, fy):
+    """delta = atan(F_y / F_x) (eqs 10-11 read literally), not atan2."""
+    d = jnp.arctan(fy / fx)
+    return jnp.cos(d), jnp.sin(d)
+
+
+def run_all(tag, params_of=lambda p: p.params, opts=None, rules=Rules()):
     opts = opts or ia.Options()
     cells = []
     for p in PROBLEMS:
-        r = jax.jit(ia.plan, static_argnames="options")(p.start, params_of(p), p.env, opts)
+        r = ia.plan(p.start, params_of(p), p.env, opts, rules=rules)
         cells.append(f"{ia.Status(int(r.status)).name[:5]:5s} {int(r.steps):5d} {float(r.e_rg):.4f}")
     print(f"{tag:36s} " + " | ".join(cells), flush=True)
-
-
-def _with_v(v_of):
-    def forces(x, y, rx, ry, params, env, options):
-        fx, fy, _, _ = _FORCES(x, y, rx, ry, params, env, options)
-        v = v_of(fx, fy, rx, params)
-        return fx, fy, v, fy + v
-
-    return forces
-
-
-def _atan_heading(fx, fy):
-    d = jnp.arctan(fy / fx)
-    return jnp.cos(d), jnp.sin(d)
 
 
 def main():
@@ -68,15 +54,10 @@ def main():
     run_all("T-APF", opts=ia.Options(method="tapf"))
     run_all("I-APF without v", opts=ia.Options(aux=False))
     run_all("eq 22 as printed", opts=ia.Options(force="eq22"))
-    literal = _with_v(lambda fx, fy, rx, p: -rx * jax.nn.sigmoid(fy - p.n_aux * fx))
-    with swapped("_forces", literal):
-        run_all("literal sign of v (eq 18)")
-    gate = _with_v(lambda fx, fy, rx, p: jnp.where(fy < p.n_aux * fx, rx, 0.0))
-    with swapped("_forces", gate):
-        run_all("hard gate: v = F_rep,x if F_y<nF_x")
-    with swapped("_heading", _atan_heading):
-        run_all("atan(F_y/F_x) heading")
-        run_all("atan heading, T-APF", opts=ia.Options(method="tapf"))
+    run_all("literal sign of v (eq 18)", rules=Rules(aux=literal_aux))
+    run_all("hard gate: v = F_rep,x if F_y<nF_x", rules=Rules(aux=gate_aux))
+    run_all("atan(F_y/F_x) heading", rules=Rules(heading=atan_heading))
+    run_all("atan heading, T-APF", opts=ia.Options(method="tapf"), rules=Rules(heading=atan_heading))
 
 
 if __name__ == "__main__":

@@ -25,15 +25,15 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
-from iapf_jax import Options, load_config  # noqa: E402
+from iapf_jax import Options, checkpoint_block, load_config  # noqa: E402
+from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.metrics import path_metrics  # noqa: E402
-from iapf_jax.planner import checkpoint_block  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def measure(loop: str, steps: int, batch: int, repeat: int) -> dict:
-    prob = load_config(ROOT / "configs" / "paper" / "e6.toml")
+    prob = load_config(config_dir("paper") / "e6.toml")
     opts = Options(max_steps=steps, loop=loop, obstacle_loop="vectorized")
 
     def arrival(params, start):

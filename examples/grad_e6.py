@@ -5,7 +5,7 @@ paper value (the others held at the paper's), and ``jax.vmap(jax.grad(...))``
 gives the smooth ``arrival_length`` and its derivative at every point in one
 compiled call. The top row shows D (line) over the exact D_trav = steps * c
 (dots); the bottom row its derivative, the paper value marked. Gains whose run
-does not reach the goal (small changes flip success; see ERRATA) are left as
+does not reach the goal (small changes flip success; docs/reading.md) are left as
 gaps and marked with a grey tick at the bottom of the top row.
 
     .venv/bin/python examples/grad_e6.py [--out out/grad_e6.png] [--points 41]

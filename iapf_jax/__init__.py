@@ -1,40 +1,64 @@
 """iapf-jax: the Improved Artificial Potential Field planner (Puriyanto et al.) in JAX.
 
-Plan one path with :func:`plan`, many with :func:`plan_batch`; potentials are
-pure functions of one position and forces are their ``-jax.grad``.
+Plan one path with :func:`plan`, many with :func:`plan_batch`, a parameter
+study with :func:`run_sweep`; potentials are pure functions of one position and
+forces are their ``-jax.grad``. Every entry point compiles itself (static
+options); ``vmap`` and ``jit`` compose with them.
+
+Layers (imports go one way): the numerical core (``types``, ``potentials``,
+``loops``, ``planner``, ``batch``, ``metrics``, ``sweep``, ``tune``, ``paper``)
+-> ``io`` and ``plotting`` -> ``cli``.
 """
 
+from .batch import BatchStats as BatchStats
+from .batch import lane_utilisation as lane_utilisation
 from .batch import plan_batch as plan_batch
-from .config import ConfigError as ConfigError
-from .config import Problem as Problem
-from .config import dump_config as dump_config
-from .config import load_config as load_config
-from .config import problem_from_dict as problem_from_dict
+from .batch import plan_batch_stats as plan_batch_stats
+from .io.config import ConfigError as ConfigError
+from .io.config import dump_config as dump_config
+from .io.config import load_config as load_config
+from .io.config import load_paper_problems as load_paper_problems
+from .io.config import problem_from_dict as problem_from_dict
+from .io.tables import read_table as read_table
+from .io.tables import write_table as write_table
+from .loops import checkpoint_block as checkpoint_block
 from .metrics import Metrics as Metrics
 from .metrics import Smoothing as Smoothing
 from .metrics import metric_grad as metric_grad
 from .metrics import path_metrics as path_metrics
+from .planner import Rules as Rules
+from .planner import State as State
+from .planner import Stepper as Stepper
 from .planner import force_terms as force_terms
 from .planner import heading as heading
+from .planner import make_stepper as make_stepper
 from .planner import plan as plan
+from .planner import stop_status as stop_status
+from .potentials import Method as Method
 from .potentials import adaptive_gains as adaptive_gains
 from .potentials import attractive_potential as attractive_potential
 from .potentials import iapf_potential as iapf_potential
 from .potentials import iapf_repulsive_force_eq22 as iapf_repulsive_force_eq22
 from .potentials import iapf_repulsive_potential as iapf_repulsive_potential
+from .potentials import potential as potential
+from .potentials import register_method as register_method
 from .potentials import tapf_potential as tapf_potential
 from .potentials import tapf_repulsive_potential as tapf_repulsive_potential
+from .sweep import Grid as Grid
+from .sweep import Random as Random
 from .sweep import SweepError as SweepError
 from .sweep import SweepSpec as SweepSpec
 from .sweep import parse_random as parse_random
 from .sweep import parse_set as parse_set
-from .sweep import sweep as sweep
+from .sweep import run_sweep as run_sweep
 from .tune import TuneResult as TuneResult
+from .types import GAINS as GAINS
 from .types import Env as Env
 from .types import Options as Options
 from .types import Params as Params
+from .types import Problem as Problem
 from .types import Result as Result
 from .types import Status as Status
 from .types import make_env as make_env
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -3,7 +3,7 @@
 The planner's own metrics are piecewise constant in the gains: with a fixed step
 length c, ``D_trav = steps * c`` changes only when the step count does, so its
 gradient is 0 almost everywhere, and ``status`` is discrete. :func:`path_metrics`
-runs the same step rule (:func:`iapf_jax.planner.make_step`) and accumulates, along
+runs the same step rule (:func:`iapf_jax.planner.make_stepper`) and accumulates, along
 the way, metrics that are continuous in the gains and the start point:
 
 ``arrival_length``
@@ -41,15 +41,19 @@ masked branch is masked at its input, so the gradients stay finite.
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+import functools
+from typing import Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from . import potentials as pot
-from .planner import _as_dtype, finish, init_state, make_step, run_loop
-from .types import GAINS as GAINS  # re-exported: the gains metric_grad differentiates
-from .types import Array, Env, Options, Params, Status
+from .loops import run_loop
+from .planner import is_running, make_stepper
+from .types import Array, Env, Options, Params, Status, as_dtype, literal_values
+
+# The fields of Metrics that have a useful derivative.
+SmoothMetric = Literal["arrival_length", "final_distance", "soft_clearance", "reach_margin", "reached_soft"]
 
 
 class Smoothing(NamedTuple):
@@ -108,6 +112,7 @@ class _Acc(NamedTuple):
     soft_goal: Array  # () soft min goal distance over the visited points so far
 
 
+@functools.partial(jax.jit, static_argnames="options")
 def path_metrics(
     start: Array,
     params: Params,
@@ -122,6 +127,7 @@ def path_metrics(
     field with respect to ``start`` or any field of ``params``, e.g.
     ``jax.grad(lambda p: path_metrics(x0, p, env, opts).arrival_length)(params)``
     (``opts.loop`` "scan" or "checkpointed"; "while" allows forward mode only).
+    Jitted (``options`` static); no need to jit it yourself.
 
     Args:
       start: (2,) start position; its float dtype sets the dtype of the run.
@@ -134,10 +140,10 @@ def path_metrics(
       :class:`Metrics` of () arrays.
     """
     options = dataclasses.replace(options, record=False)
-    start, params, env = _as_dtype(start, params, env)
+    start, params, env = as_dtype(start, params, env)
     tau_c, tau_g, tau_r = (jnp.asarray(t, start.dtype) for t in smoothing)
     has_obstacles = env.obstacles.shape[0] > 0
-    step_fun = make_step(params, env, options)
+    stepper = make_stepper(params, env, options)
 
     def soft_clear_at(q):
         if not has_obstacles:
@@ -146,7 +152,7 @@ def path_metrics(
 
     def body(carry):
         st, acc = carry
-        st_new = step_fun(st)
+        st_new = stepper.step(st)
         # a move visits a new point (checked by the next call); nothing else does
         moved = st_new.steps > st.steps
         q = st_new.q
@@ -157,9 +163,9 @@ def path_metrics(
         return st_new, _Acc(prev=jnp.where(moved, st.q, acc.prev), soft_clear=soft_clear, soft_goal=soft_goal)
 
     acc0 = _Acc(prev=start, soft_clear=soft_clear_at(start), soft_goal=pot.safe_norm(start - env.goal))
-    carry = (init_state(start, params, env, options), acc0)
-    st, acc = run_loop(body, carry, lambda c: c[0].status == Status.RUNNING, options)
-    res = finish(st, options)
+    carry = (stepper.init(start), acc0)
+    st, acc = run_loop(body, carry, lambda c: is_running(c[0]), options)
+    res = stepper.finish(st)
 
     # the crossing of the last move with the tolerance circle (mask the input)
     seg = st.q - acc.prev
@@ -193,10 +199,9 @@ def path_metrics(
     )
 
 
-
-
+@functools.partial(jax.jit, static_argnames=("metric", "options"))
 def metric_grad(
-    metric: str,
+    metric: SmoothMetric,
     start: Array,
     params: Params,
     env: Env,
@@ -206,8 +211,8 @@ def metric_grad(
     """Value and gradient of one :class:`Metrics` field in the mode ``options.loop`` allows.
 
     Reverse mode (``jax.value_and_grad``) for the scan kinds; forward mode
-    (``jax.jacfwd``) for ``"while"``. Jit it with ``static_argnames=("metric",
-    "options")``.
+    (``jax.jacfwd``) for ``"while"``. Jitted (``metric`` and ``options``
+    static); no need to jit it yourself.
 
     Args:
       metric: a differentiable field name of :class:`Metrics`.
@@ -216,13 +221,13 @@ def metric_grad(
     Returns:
       (value (), d/d params as a :class:`Params` (c and tol included), d/d start (2,)).
     """
-    if metric not in ("arrival_length", "final_distance", "soft_clearance", "reach_margin", "reached_soft"):
-        raise ValueError(f"not a differentiable metric: {metric!r}")
+    if metric not in literal_values(SmoothMetric):
+        raise ValueError(f"not a differentiable metric: {metric!r} (one of {', '.join(literal_values(SmoothMetric))})")
 
     def f(p, x0):
         return getattr(path_metrics(x0, p, env, options, smoothing), metric)
 
-    start, params, env = _as_dtype(start, params, env)
+    start, params, env = as_dtype(start, params, env)
     if options.loop == "while":
         value = f(params, start)
         g_p, g_x = jax.jacfwd(f, argnums=(0, 1))(params, start)

@@ -1,6 +1,9 @@
-"""Figures: paths, force traces and potential surfaces (matplotlib, no screen needed).
+"""Figures: paths, force traces, potential surfaces, and sweep heatmaps, start maps and path overlays.
 
-Nothing here plans; callers pass problems and results in.
+Built on ``matplotlib.figure.Figure`` (no pyplot, no backend switch, no screen
+needed). Each ``plot_*`` function draws on an ``ax`` you pass (so it fits your
+own figure); each ``*_figure`` function lays several out and returns a new
+``Figure``. Nothing here plans or reads files: callers pass arrays in.
 """
 
 from __future__ import annotations
@@ -8,40 +11,55 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
-from ._io import atomic_path
+from .io.atomic import atomic_path
+from .types import Status
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
+METRIC_LABELS = {
+    "success": "success rate (reached / runs)",
+    "d_trav": "mean D_trav of reached runs",
+    "steps": "mean steps",
+}
+_STYLES = {
+    "I-APF": dict(color="tab:blue", lw=1.8),
+    "T-APF": dict(color="tab:red", lw=1.4, ls="--"),
+    "I-APF (no v)": dict(color="tab:orange", lw=1.2, ls=":"),
+}
 
-_STYLES = {"I-APF": dict(color="tab:blue", lw=1.8), "T-APF": dict(color="tab:red", lw=1.4, ls="--"),
-           "I-APF (no v)": dict(color="tab:orange", lw=1.2, ls=":")}
 
-
-def _grid(n: int):
+def _grid(n: int, width: float = 4.6, height: float = 3.9):
     cols = min(n, 3)
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
+    fig = Figure(figsize=(width * cols, height * rows))
+    axes = fig.subplots(rows, cols, squeeze=False)
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     return fig, list(axes.flat[:n])
 
 
-def draw_env(ax, problem) -> None:
-    """Obstacles (with their radii, or as points), start and goal of ``problem``."""
-    env = problem.env
-    obs = np.asarray(env.obstacles)
-    rad = np.asarray(env.obstacle_radius)
+def draw_env(ax, env, start=None) -> None:
+    """Obstacles (discs with their radii, centres as squares), the goal(s) and the start(s) of ``env``.
+
+    Args:
+      env: an :class:`Env`; its goal may be (2,) or (K, 2).
+      start: (2,) or (K, 2) start points, or None.
+    """
+    obs = np.asarray(env.obstacles, float).reshape(-1, 2)
+    rad = np.asarray(env.obstacle_radius, float).reshape(-1)
     for (x, y), rr in zip(obs, rad):
         if rr > 0:
-            ax.add_patch(plt.Circle((x, y), rr, color="k", alpha=0.6))
+            ax.add_patch(Circle((x, y), rr, color="k", alpha=0.5))
     if len(obs):
-        ax.plot(obs[:, 0], obs[:, 1], "ks", ms=6, label="obstacle")
-    s, g = np.asarray(problem.start), np.asarray(env.goal)
-    ax.plot(*s, "go", ms=8, label="start")
-    ax.plot(*g, "r*", ms=13, label="goal")
+        ax.plot(obs[:, 0], obs[:, 1], "ks", ms=5, label="obstacle")
+    if start is not None:
+        s = np.asarray(start, float).reshape(-1, 2)
+        ax.plot(s[:, 0], s[:, 1], "go", ms=7, label="start")
+    goal = np.asarray(env.goal, float).reshape(-1, 2)
+    ax.plot(goal[:, 0], goal[:, 1], "r*", ms=12, label="goal")
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
@@ -59,61 +77,75 @@ def _frame(ax, points) -> None:
     ax.set_ylim(cy - half_h, cy + half_h)
 
 
-def paths_figure(problems, paths_per_problem, titles=None):
-    """One panel per problem; ``paths_per_problem[i]`` maps a label to a (K, 2) path."""
+def plot_paths(ax, problem, paths: dict, title: str | None = None) -> None:
+    """One problem's world and its paths (label -> (K, 2) visited points) on ``ax``."""
+    draw_env(ax, problem.env, problem.start)
+    pts = [
+        np.asarray(problem.env.obstacles).reshape(-1, 2),
+        np.asarray(problem.start)[None],
+        np.asarray(problem.env.goal)[None],
+    ]
+    for label, path in paths.items():
+        path = np.asarray(path)
+        pts.append(path)
+        ax.plot(path[:, 0], path[:, 1], label=label, **_STYLES.get(label, {}))
+    _frame(ax, np.concatenate(pts))
+    ax.set_title(title if title else problem.name.upper(), fontsize=10)
+    ax.grid(alpha=0.3)
+
+
+def paths_figure(problems, paths_per_problem, titles=None) -> Figure:
+    """One panel per problem (:func:`plot_paths`); ``paths_per_problem[i]`` maps a label to a (K, 2) path."""
     fig, axes = _grid(len(problems))
     for i, (ax, prob, paths) in enumerate(zip(axes, problems, paths_per_problem)):
-        draw_env(ax, prob)
-        pts = [np.asarray(prob.env.obstacles).reshape(-1, 2), np.asarray(prob.start)[None],
-               np.asarray(prob.env.goal)[None]]
-        for label, path in paths.items():
-            path = np.asarray(path)
-            pts.append(path)
-            ax.plot(path[:, 0], path[:, 1], label=label, **_STYLES.get(label, {}))
-        _frame(ax, np.concatenate(pts))
-        ax.set_title(titles[i] if titles else prob.name.upper(), fontsize=10)
-        ax.grid(alpha=0.3)
+        plot_paths(ax, prob, paths, titles[i] if titles else None)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 
-def forces_figure(problems, forces, steps, titles=None):
-    """F_x, F_y and F_ynew against iteration (the paper's Figs 8-13 (b)/(c)).
+def plot_forces(ax, forces, steps: int, title: str = "") -> None:
+    """F_x, F_y and F_ynew against iteration (the paper's Figs 8-13 (b)/(c)) on ``ax``.
 
     Args:
-      forces: per problem, a (max_steps, 4) array (F_x, F_y, v, F_ynew).
-      steps: per problem, the number of valid rows.
+      forces: (max_steps, 4) force trace (F_x, F_y, v, F_ynew), as ``Result.forces``.
+      steps: the number of valid rows.
     """
+    f = np.asarray(forces)[: int(steps)]
+    it = np.arange(1, len(f) + 1)
+    ax.plot(it, f[:, 0], label="$F_x$", lw=1.2)
+    ax.plot(it, f[:, 1], label="$F_y$", lw=1.2)
+    ax.plot(it, f[:, 3], label="$F_{ynew}$", lw=1.2, ls="--")
+    ax.set_title(title)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("force")
+    ax.grid(alpha=0.3)
+
+
+def forces_figure(problems, forces, steps, titles=None) -> Figure:
+    """One :func:`plot_forces` panel per problem."""
     fig, axes = _grid(len(problems))
     for i, (ax, prob, f, k) in enumerate(zip(axes, problems, forces, steps)):
-        f = np.asarray(f)[: int(k)]
-        it = np.arange(1, len(f) + 1)
-        ax.plot(it, f[:, 0], label="$F_x$", lw=1.2)
-        ax.plot(it, f[:, 1], label="$F_y$", lw=1.2)
-        ax.plot(it, f[:, 3], label="$F_{ynew}$", lw=1.2, ls="--")
-        ax.set_title(titles[i] if titles else prob.name.upper())
-        ax.set_xlabel("iteration")
-        ax.set_ylabel("force")
-        ax.grid(alpha=0.3)
+        plot_forces(ax, f, k, titles[i] if titles else prob.name.upper())
     axes[0].legend(loc="best", fontsize=8)
     fig.tight_layout()
     return fig
 
 
-def surfaces_figure(surfaces, titles, clip=None):
-    """3-D potential surfaces; ``surfaces`` is a list of (X, Y, U) grids."""
+def surfaces_figure(surfaces, titles, clip=None) -> Figure:
+    """3-D potential surfaces, two per row; ``surfaces`` is a list of (X, Y, U) grids."""
     n = len(surfaces)
     cols = 2
     rows = math.ceil(n / cols)
-    fig = plt.figure(figsize=(5.2 * cols, 4.2 * rows))
+    fig = Figure(figsize=(5.2 * cols, 4.2 * rows))
     for i, ((x, y, u), title) in enumerate(zip(surfaces, titles)):
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
         u = np.asarray(u)
         top = clip if clip is not None else np.nanpercentile(u, 97)
-        ax.plot_surface(np.asarray(x), np.asarray(y), np.minimum(u, top), cmap="viridis", linewidth=0,
-                        antialiased=True, rcount=80, ccount=80)
+        ax.plot_surface(
+            np.asarray(x), np.asarray(y), np.minimum(u, top), cmap="viridis", linewidth=0, rcount=80, ccount=80
+        )
         ax.set_title(title)
         ax.set_xlabel("x")
         ax.set_ylabel("y")
@@ -122,11 +154,128 @@ def surfaces_figure(surfaces, titles, clip=None):
     return fig
 
 
+# ---------------------------------------------------------------- sweeps
+
+
+def aggregate(x: np.ndarray, y: np.ndarray, status: np.ndarray, d_trav: np.ndarray, steps: np.ndarray, metric: str):
+    """Aggregates a metric over every run with the same (x, y) (all other axes pooled).
+
+    Args:
+      x, y: (R,) axis values of R runs.
+      status: (R,) status labels (or :class:`Status` codes).
+      d_trav, steps: (R,) metrics of the runs.
+      metric: ``"success"`` (fraction that reached the goal), ``"d_trav"`` (mean
+        over the reached runs; NaN where none reached) or ``"steps"`` (mean over
+        all runs).
+
+    Returns:
+      (ux (X,), uy (Y,), grid (Y, X) float64, count (Y, X) int64): NaN where no run.
+    """
+    ux, ix = np.unique(x, return_inverse=True)
+    uy, iy = np.unique(y, return_inverse=True)
+    flat = iy * len(ux) + ix
+    size = len(ux) * len(uy)
+    count = np.bincount(flat, minlength=size)
+    status = np.asarray(status)
+    reached = status == (Status.REACHED if status.dtype.kind in "iu" else Status.REACHED.label)
+    if metric == "success":
+        num, den = np.bincount(flat, reached.astype(np.float64), size), count
+    elif metric == "d_trav":
+        num = np.bincount(flat, np.where(reached, d_trav, 0.0).astype(np.float64), size)
+        den = np.bincount(flat, reached.astype(np.float64), size)
+    elif metric == "steps":
+        num, den = np.bincount(flat, steps.astype(np.float64), size), count
+    else:
+        raise ValueError(f"unknown metric {metric!r}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grid = np.where(den > 0, num / np.where(den > 0, den, 1), np.nan)
+    return ux, uy, grid.reshape(len(uy), len(ux)), count.reshape(len(uy), len(ux))
+
+
+def _edges(u: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted centres ``u`` (a single centre gets a unit cell)."""
+    if len(u) == 1:
+        return np.array([u[0] - 0.5, u[0] + 0.5])
+    mid = (u[1:] + u[:-1]) / 2
+    return np.concatenate([[u[0] - (mid[0] - u[0])], mid, [u[-1] + (u[-1] - mid[-1])]])
+
+
+def _single(ax):
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def heatmap_figure(ux, uy, grid, xlabel: str, ylabel: str, metric: str, title: str = "", ax=None):
+    """A heatmap of ``grid`` (Y, X) over the centres ``ux`` (X,), ``uy`` (Y,); on ``ax`` or a new figure."""
+    fig, ax = _single(ax)
+    cmap = "viridis" if metric != "success" else "RdYlGn"
+    kw = {"vmin": 0.0, "vmax": 1.0} if metric == "success" else {}
+    mesh = ax.pcolormesh(
+        _edges(np.asarray(ux, float)),
+        _edges(np.asarray(uy, float)),
+        np.ma.masked_invalid(grid),
+        cmap=cmap,
+        shading="flat",
+        **kw,
+    )
+    fig.colorbar(mesh, ax=ax, label=METRIC_LABELS.get(metric, metric))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def starts_figure(sx, sy, success, env=None, title: str = "", ax=None):
+    """Start points coloured by the fraction of their runs that reached the goal; on ``ax`` or a new figure.
+
+    Args:
+      sx, sy: (P,) distinct start points.
+      success: (P,) fraction of the runs from each start that reached the goal.
+      env: an :class:`Env` to draw (obstacles and goal), or None.
+    """
+    fig, ax = _single(ax)
+    sc = ax.scatter(sx, sy, c=success, cmap="RdYlGn", vmin=0.0, vmax=1.0, s=18, marker="s", edgecolors="none")
+    fig.colorbar(sc, ax=ax, label="fraction of runs reaching the goal")
+    if env is not None:
+        draw_env(ax, env)
+        ax.legend(loc="best", fontsize=8)
+    ax.set_aspect("equal")
+    ax.set_xlabel("start x")
+    ax.set_ylabel("start y")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def runs_figure(env, paths, labels, starts, title: str = "", ax=None):
+    """Overlaid paths of selected runs over one world; on ``ax`` or a new figure.
+
+    Args:
+      env: the :class:`Env` (its goal may be (2,) or (K, 2)).
+      paths: K arrays (n_k, 2) of visited points.
+      labels: K legend labels.
+      starts: (K, 2) start points.
+    """
+    if ax is None:
+        fig = Figure(figsize=(7.0, 5.0), layout="constrained")
+        ax = fig.add_subplot()
+    fig = ax.figure
+    draw_env(ax, env, starts)
+    for path, label in zip(paths, labels):
+        ax.plot(path[:, 0], path[:, 1], lw=1.4, label=label)
+    ax.legend(loc="best", fontsize=7)
+    if title:
+        ax.set_title(title)
+    return fig
+
+
 def save(fig, path) -> Path:
-    """Saves ``fig`` to ``path`` atomically (temporary file, then rename) and closes it."""
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=130)
-    finally:
-        plt.close(fig)
+    """Saves ``fig`` to ``path`` atomically (temporary file, then rename); the format follows the suffix."""
+    if Path(path).suffix.lower() not in FIGURE_SUFFIXES:
+        raise ValueError(f"{path}: a figure's name must end in {', '.join(FIGURE_SUFFIXES)}")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=130)
     return Path(path)

@@ -1,13 +1,21 @@
-"""Potentials of one position ``q`` (shape (2,)); forces are ``-jax.grad`` of them.
+"""Potentials of one position; forces are ``-jax.grad`` of them.
 
 Every function here is pure and scalar-valued, so ``jax.grad`` gives the force,
 ``jax.vmap`` maps it over positions and ``jax.hessian`` works too. Distances that
 can reach zero are guarded by masking the *input* (the jax-md ``safe_mask``
 habit), so neither values nor gradients become NaN on an obstacle, at the goal
 or for huge sigmoid exponents.
+
+A method (``"iapf"``, ``"tapf"``, or one added with :func:`register_method`)
+is a per-obstacle repulsive term; :func:`obstacle_sum` is the one sum over
+obstacles, used both by the public potentials below and by the planner
+(through :func:`repulsive_fn`), so editing a term changes what the planner runs.
 """
 
 from __future__ import annotations
+
+import dataclasses
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +26,10 @@ from .types import Array, Env, Params
 # obstacle (and the planner reports a collision), so the clamp never changes a
 # collision-free path.
 _MIN_DIST = 1e-6
+# Most obstacles the "auto" obstacle loop unrolls (see Options.obstacle_loop): the
+# unrolled loop's compile time grows with the count while its speed-up fades
+# (measured in docs/performance.md).
+UNROLL_MAX = 32
 
 
 def safe_sqrt(sq: Array) -> Array:
@@ -31,9 +43,18 @@ def safe_norm(x: Array, axis: int = -1) -> Array:
     return safe_sqrt(jnp.sum(x * x, axis=axis))
 
 
+def norm2(dx: Array, dy: Array) -> Array:
+    """|(dx, dy)|, elementwise (no reduce op); 0 with a zero gradient at the origin.
+
+    The planner works on the two coordinates as separate scalars: a sum over a
+    size-2 axis is a reduce op that splits XLA:CPU's fusions under a wide vmap.
+    """
+    return safe_sqrt(dx * dx + dy * dy)
+
+
 def surface_distances(q: Array, env: Env) -> Array:
     """(N,) distances from ``q`` (2,) to each obstacle surface (may be < 0 inside)."""
-    return safe_norm(q - env.obstacles) - env.obstacle_radius
+    return norm2(q[0] - env.obstacles[:, 0], q[1] - env.obstacles[:, 1]) - env.obstacle_radius
 
 
 def attractive_potential(q: Array, params: Params, env: Env) -> Array:
@@ -45,8 +66,8 @@ def attractive_potential(q: Array, params: Params, env: Env) -> Array:
 def adaptive_gains(params: Params, env: Env) -> tuple[Array, Array]:
     """Per-obstacle radius r_i and gain eta_i, eqs 20-21, fixed for a run.
 
-    Eq 20 applies to every obstacle (ERRATA 6) with its own ``n_adapt`` (ERRATA 5);
-    S_og is measured from the goal to the obstacle surface.
+    Eq 20 applies to every obstacle (docs/reading.md, R6) with its own
+    ``n_adapt`` (R5); S_og is measured from the goal to the obstacle surface.
 
     Returns:
       r_i: (N,) adaptive radii; eta_i: (N,) adaptive gains.
@@ -57,7 +78,7 @@ def adaptive_gains(params: Params, env: Env) -> tuple[Array, Array]:
     return r_i, eta_i
 
 
-def iapf_repulsive_terms(s: Array, r_i: Array, eta_i: Array, m: Array) -> Array:
+def iapf_repulsive_terms(s: Array, r_i: Array, eta_i: Array, m: Array | float) -> Array:
     """Per-obstacle I-APF repulsion, eqs 13-14 with r_i, eta_i (eqs 20-21).
 
     U_i = 0.5 eta_i / (S_i (1 + exp(m (S_i - r_i)))), for surface distances ``s``.
@@ -66,40 +87,141 @@ def iapf_repulsive_terms(s: Array, r_i: Array, eta_i: Array, m: Array) -> Array:
     return 0.5 * eta_i * jax.nn.sigmoid(-m * (s_safe - r_i)) / s_safe
 
 
-def iapf_repulsive_potential(q: Array, params: Params, env: Env) -> Array:
-    """Sum of the I-APF repulsive potentials at ``q`` (2,); a scalar."""
-    r_i, eta_i = adaptive_gains(params, env)
-    return jnp.sum(iapf_repulsive_terms(surface_distances(q, env), r_i, eta_i, params.m))
-
-
-def iapf_potential(q: Array, params: Params, env: Env) -> Array:
-    """Total I-APF potential: eq 1 plus eqs 13-14 (with eqs 20-21)."""
-    return attractive_potential(q, params, env) + iapf_repulsive_potential(q, params, env)
-
-
-def tapf_repulsive_terms(s: Array, r: Array, eta: Array) -> Array:
+def tapf_repulsive_terms(s: Array, r: Array | float, eta: Array | float) -> Array:
     """Per-obstacle T-APF repulsion, eq 3: 0.5 eta (1/S - 1/r)^2 inside r, else 0."""
     inside = s <= r
     s_safe = jnp.where(inside, jnp.maximum(s, _MIN_DIST), r)
     return 0.5 * eta * (1.0 / s_safe - 1.0 / r) ** 2
 
 
+# ---------------------------------------------------------------- methods
+
+# A per-obstacle term, prepared for one run: (surface distance s, obstacle index
+# i: an int, or slice(None) for all at once with s (N,)) -> U_i.
+TermFn = Callable[[Array, "int | slice"], Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """A repulsive potential, written as one term per obstacle.
+
+    Attributes:
+      name: the ``Options.method`` that selects it.
+      terms: ``terms(params, env) -> term(s, i)``; called once per run, so run
+        constants (e.g. eqs 20-21) are computed there, outside the step loop.
+      aux: whether the auxiliary force v (eq 18) applies (``Options.aux``).
+      closed_form: ``force(q (2,), params, env) -> (2,)``, the force of
+        ``Options(force="eq22")``; None if the method has none.
+    """
+
+    name: str
+    terms: Callable[[Params, Env], TermFn]
+    aux: bool = False
+    closed_form: Callable[[Array, Params, Env], Array] | None = None
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register_method(method: Method) -> Method:
+    """Adds ``method`` to :data:`METHODS` (``Options(method=method.name)`` then selects it)."""
+    METHODS[method.name] = method
+    return method
+
+
+def get_method(name: str) -> Method:
+    """The registered :class:`Method` called ``name``; ValueError naming the registered ones."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"method must be one of {'|'.join(METHODS)}, got {name!r}") from None
+
+
+def _iapf_terms(params: Params, env: Env) -> TermFn:
+    r_i, eta_i = adaptive_gains(params, env)
+    return lambda s, i: iapf_repulsive_terms(s, r_i[i], eta_i[i], params.m)
+
+
+def _tapf_terms(params: Params, env: Env) -> TermFn:
+    return lambda s, i: tapf_repulsive_terms(s, params.r, params.eta)
+
+
+def unrolls(n_obstacles: int, obstacle_loop: str) -> bool:
+    """Whether ``obstacle_loop`` writes the sum over ``n_obstacles`` as an unrolled loop."""
+    return obstacle_loop == "unrolled" or (obstacle_loop == "auto" and n_obstacles <= UNROLL_MAX)
+
+
+def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = False) -> tuple[Array, Array]:
+    """(sum_i term(S_i, i), min_i S_i) at the point (x, y): the one sum over obstacles.
+
+    ``unroll`` writes it as a Python loop over the static obstacle count (under
+    ``vmap`` each obstacle's term is elementwise work on contiguous (B,) arrays,
+    which XLA:CPU fuses well); otherwise it is one op on the (N,) distances.
+    Both are the same function (tests check they agree). Without obstacles: (0, inf).
+    """
+    n_obs = jnp.shape(env.obstacles)[0]
+    if n_obs == 0:
+        return jnp.zeros((), x.dtype), jnp.asarray(jnp.inf, x.dtype)
+    obstacles, radius = jnp.asarray(env.obstacles), jnp.asarray(env.obstacle_radius)
+    ox, oy = obstacles[:, 0], obstacles[:, 1]
+    if not unroll:
+        s = norm2(x - ox, y - oy) - radius
+        return jnp.sum(term(s, slice(None))), jnp.min(s)
+    total: Array | float = 0.0
+    min_s: Array | float = jnp.inf
+    for i in range(n_obs):
+        s = norm2(x - ox[i], y - oy[i]) - radius[i]
+        total = total + term(s, i)
+        min_s = jnp.minimum(min_s, s)
+    return jnp.asarray(total), jnp.asarray(min_s)
+
+
+def repulsive_fn(params: Params, env: Env, method: str = "iapf", obstacle_loop: str = "vectorized"):
+    """Returns ``u(x, y) -> (U_rep, min surface distance)`` for one run, run constants hoisted.
+
+    ``u`` takes the two coordinates as separate scalars (see :func:`norm2`).
+    """
+    term = get_method(method).terms(params, env)
+    unroll = unrolls(env.obstacles.shape[0], obstacle_loop)
+    return lambda x, y: obstacle_sum(x, y, env, term, unroll)
+
+
+def repulsive_potential(q: Array, params: Params, env: Env, method: str = "iapf") -> Array:
+    """Sum of the repulsive potentials of ``method`` at ``q`` (2,); a scalar."""
+    return repulsive_fn(params, env, method)(q[0], q[1])[0]
+
+
+def potential(q: Array, params: Params, env: Env, method: str = "iapf") -> Array:
+    """Total potential of ``method`` at ``q`` (2,): eq 1 plus the method's repulsion."""
+    return attractive_potential(q, params, env) + repulsive_potential(q, params, env, method)
+
+
+def iapf_repulsive_potential(q: Array, params: Params, env: Env) -> Array:
+    """Sum of the I-APF repulsive potentials at ``q`` (2,), eqs 13-14 with eqs 20-21; a scalar."""
+    return repulsive_potential(q, params, env, "iapf")
+
+
+def iapf_potential(q: Array, params: Params, env: Env) -> Array:
+    """Total I-APF potential: eq 1 plus eqs 13-14 (with eqs 20-21)."""
+    return potential(q, params, env, "iapf")
+
+
 def tapf_repulsive_potential(q: Array, params: Params, env: Env) -> Array:
-    """Sum of the T-APF repulsive potentials at ``q`` (2,); a scalar."""
-    return jnp.sum(tapf_repulsive_terms(surface_distances(q, env), params.r, params.eta))
+    """Sum of the T-APF repulsive potentials at ``q`` (2,), eq 3; a scalar."""
+    return repulsive_potential(q, params, env, "tapf")
 
 
 def tapf_potential(q: Array, params: Params, env: Env) -> Array:
     """Total T-APF potential, eq 5."""
-    return attractive_potential(q, params, env) + tapf_repulsive_potential(q, params, env)
+    return potential(q, params, env, "tapf")
 
 
 def iapf_repulsive_force_eq22(q: Array, params: Params, env: Env) -> Array:
     """The paper's *printed* closed form of the I-APF repulsive force, eq 22.
 
     It is not the gradient of eqs 13-14 (it drops a factor exp(m (S - r_i)) in its
-    second term; ERRATA 2) and does not reproduce Table III. Kept only to compare
-    with the exact ``-jax.grad`` force.
+    second term; docs/reading.md, R2) and does not reproduce Table III. Kept only
+    to compare with the exact ``-jax.grad`` force.
 
     Returns:
       (2,) force.
@@ -109,3 +231,7 @@ def iapf_repulsive_force_eq22(q: Array, params: Params, env: Env) -> Array:
     e1 = 1.0 + jnp.exp(jnp.minimum(params.m * (s - r_i), 80.0))
     coef = -0.5 * eta_i / (s**3 * e1) - 0.5 * params.m * eta_i / (s**2 * e1**2)
     return jnp.sum(coef[:, None] * (env.obstacles - q), axis=0)
+
+
+register_method(Method("iapf", _iapf_terms, aux=True, closed_form=iapf_repulsive_force_eq22))
+register_method(Method("tapf", _tapf_terms))

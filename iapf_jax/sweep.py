@@ -1,10 +1,9 @@
-"""Parameter sweeps: axes -> one flat batch -> fixed-size chunks -> ``plan_batch`` -> columns.
+"""Parameter sweeps: axes -> one flat batch -> fixed-size chunks -> ``plan_batch`` -> NumPy columns.
 
-A sweep is the cartesian product of its grid axes (``--set``), times a block of
-joint random samples (``--random``), for each of one or more problems
-(configs). Run ``k`` of a problem is row ``k`` of that product, with the last
-grid axis varying fastest and the random samples innermost; the global run id
-is ``case * runs_per_case + k``.
+A sweep is the cartesian product of its :class:`Grid` axes, times a block of
+joint :class:`Random` samples, for each of one or more problems. Run ``k`` of
+a problem is row ``k`` of that product, with the last grid axis varying fastest
+and the random samples innermost; the global run id is ``case * runs_per_case + k``.
 
 Every chunk has exactly ``chunk`` rows (the last one is padded by repeating its
 last row, and the padding is dropped), every parameter leaf is a (chunk,)
@@ -13,7 +12,8 @@ count, chunk, dtype, options) serves every chunk of every problem. Only the
 metrics come back (memory linear in the chunk); trajectories are recorded on
 request for a bounded set of rows (:func:`record_rows`).
 
-Nothing here does I/O or prints; progress goes to an optional callback.
+Nothing here does I/O or prints; progress goes to an optional callback. Tables
+on disk and the resumable store are :mod:`iapf_jax.io`.
 """
 
 from __future__ import annotations
@@ -25,41 +25,63 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .batch import plan_batch
-from .config import ConfigError
-from .types import GAINS, Env, Options, Params, Result
+from .types import GAINS, Options, Params, Problem, Result, Status, param_bound_error
+
+Columns = dict[str, np.ndarray]
 
 # Axis names a sweep may vary: the gains of Params, the start and the goal.
-GAIN_AXES = GAINS
 POINT_AXES = ("start_x", "start_y", "goal_x", "goal_y")
-AXES = GAIN_AXES + POINT_AXES
+AXES = GAINS + POINT_AXES
 # Metric columns, in table order, after "config", "run" and the axis columns.
 METRICS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final_x", "final_y")
 # Trajectories cost (max_steps + 1) * 2 floats a run: record at most this many.
 MAX_RECORD_ROWS = 64
 
 
-class SweepError(ConfigError):
+class SweepError(ValueError):
     """An invalid sweep specification; ``str(err)`` is one line."""
 
 
 @dataclasses.dataclass(frozen=True)
-class Axis:
-    """One grid axis: a name from :data:`AXES` and its values (float64)."""
+class Grid:
+    """One grid axis: a name from :data:`AXES` and its values (float64).
+
+    ``Grid("xi", (0.1, 0.2))``; :func:`parse_set` reads ``"xi=0.1,0.2"`` or ``"xi=0.1:0.5:5"``.
+    """
 
     name: str
     values: tuple[float, ...]
 
+    def __post_init__(self):
+        _check_name(self.name, self.name)
+        object.__setattr__(self, "values", tuple(float(v) for v in self.values))
+        if not self.values:
+            raise SweepError(f"grid axis {self.name!r} has no values")
+        for v in self.values:
+            _check_value(self.name, v, self.name)
+
 
 @dataclasses.dataclass(frozen=True)
-class RandomAxis:
-    """An axis drawn uniformly from [lo, hi) (jointly with the other random axes)."""
+class Random:
+    """An axis drawn uniformly from [lo, hi) (jointly with the other random axes).
+
+    ``Random("xi", 0.1, 0.5)``; :func:`parse_random` reads ``"xi=0.1:0.5"``.
+    """
 
     name: str
     lo: float
     hi: float
+
+    def __post_init__(self):
+        _check_name(self.name, self.name)
+        if not self.lo < self.hi:
+            raise SweepError(f"random axis {self.name!r}: needs lo < hi, got [{self.lo}, {self.hi})")
+        _check_value(self.name, self.lo, self.name)
+        _check_value(self.name, self.hi, self.name)
 
 
 def _check_name(name: str, text: str) -> str:
@@ -86,14 +108,13 @@ def _split(text: str) -> tuple[str, str]:
 
 
 def _check_value(name: str, v: float, text: str) -> None:
-    # The same bounds as a config's [params] (config.problem_from_dict).
-    if name == "r" and v <= 0:
-        raise SweepError(f"{text!r}: r must be > 0, got {v}")
-    if name in GAIN_AXES and v < 0:
-        raise SweepError(f"{text!r}: {name} must be >= 0, got {v}")
+    # The same bounds as a config's [params] (types.param_bound_error).
+    why = param_bound_error(name, v)
+    if why:
+        raise SweepError(f"{text!r}: {why}")
 
 
-def parse_set(text: str) -> Axis:
+def parse_set(text: str) -> Grid:
     """Parses a grid axis: ``"xi=0.1:0.5:5"`` (START:STOP:NUM, both ends included) or ``"m=1,2,6"``.
 
     Raises:
@@ -125,10 +146,10 @@ def parse_set(text: str) -> Axis:
         values = [_float(s, text, "value") for s in items]
     for v in values:
         _check_value(name, v, text)
-    return Axis(name, tuple(float(v) for v in values))
+    return Grid(name, tuple(float(v) for v in values))
 
 
-def parse_random(text: str) -> RandomAxis:
+def parse_random(text: str) -> Random:
     """Parses a random axis ``"xi=0.1:0.5"`` (uniform on [LO, HI), LO < HI).
 
     Raises:
@@ -143,7 +164,7 @@ def parse_random(text: str) -> RandomAxis:
         raise SweepError(f"{text!r}: {'reversed' if lo > hi else 'empty'} range (LO {lo}, HI {hi})")
     _check_value(name, lo, text)
     _check_value(name, hi, text)
-    return RandomAxis(name, lo, hi)
+    return Random(name, lo, hi)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,8 +178,8 @@ class SweepSpec:
       seed: seed of ``numpy.random.default_rng`` for the draws.
     """
 
-    axes: tuple[Axis, ...] = ()
-    random: tuple[RandomAxis, ...] = ()
+    axes: tuple[Grid, ...] = ()
+    random: tuple[Random, ...] = ()
     samples: int = 0
     seed: int = 0
 
@@ -168,11 +189,11 @@ class SweepSpec:
         if dup:
             raise SweepError(f"axis {dup[0]!r} is given more than once")
         if self.random and self.samples < 1:
-            raise SweepError(f"random axes need --samples N >= 1, got {self.samples}")
+            raise SweepError(f"random axes need samples >= 1, got {self.samples}")
         if not self.random and self.samples:
-            raise SweepError("--samples needs at least one --random axis")
+            raise SweepError(f"samples ({self.samples}) given without a random axis")
         if not names:
-            raise SweepError("a sweep needs at least one axis (--set or --random)")
+            raise SweepError("a sweep needs at least one axis (a grid or a random axis)")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -207,30 +228,21 @@ class SweepSpec:
         k = np.arange(lo, hi, dtype=np.int64)
         n_samp = max(self.samples, 1)
         grid_k, samp_k = np.divmod(k, n_samp)
-        out = {}
+        out: Columns = {}
         if self.axes:
             shape = tuple(len(a.values) for a in self.axes)
             idx = np.unravel_index(grid_k, shape)
             for a, i in zip(self.axes, idx):
                 out[a.name] = np.asarray(a.values, np.float64)[i]
-        for j, a in enumerate(self.random):
-            out[a.name] = self._random_values[samp_k, j]
+        for j, ra in enumerate(self.random):
+            out[ra.name] = self._random_values[samp_k, j]
         return out
-
-
-class Case(NamedTuple):
-    """One problem of a sweep (a :class:`config.Problem` fits): base start, params, env."""
-
-    name: str
-    start: object  # (2,)
-    params: Params
-    env: Env
 
 
 class Chunk(NamedTuple):
     """A piece of the flat batch: runs ``lo:hi`` of problem ``case``."""
 
-    index: int  # position in :func:`chunks` order
+    position: int  # in :func:`chunks` order
     case: int
     lo: int
     hi: int
@@ -240,25 +252,25 @@ def chunks(spec: SweepSpec, n_cases: int, chunk: int) -> list[Chunk]:
     """The chunks of a sweep, in run order; a chunk never spans two problems."""
     if chunk < 1:
         raise SweepError(f"chunk must be >= 1, got {chunk}")
-    out = []
+    out: list[Chunk] = []
     for c in range(n_cases):
         for lo in range(0, spec.runs, chunk):
             out.append(Chunk(len(out), c, lo, min(lo + chunk, spec.runs)))
     return out
 
 
-def batch_inputs(case: Case, values: dict[str, np.ndarray], dtype):
+def batch_inputs(problem: Problem, values: Columns, dtype):
     """The (B, 2) starts, (B,)-leaf params and env with (B, 2) goal of rows ``values``.
 
     Args:
-      case: the problem whose base start, params and goal the axes override.
+      problem: the problem whose base start, params and goal the axes override.
       values: axis name -> (B,) values (every column the same length B).
       dtype: float dtype of the run (numpy arrays are built in it).
     """
     dtype = np.dtype(dtype)
     b = len(next(iter(values.values())))
-    base_start = np.asarray(case.start, np.float64).reshape(2)
-    base_goal = np.asarray(case.env.goal, np.float64).reshape(2)
+    base_start = np.asarray(problem.start, np.float64).reshape(2)
+    base_goal = np.asarray(problem.env.goal, np.float64).reshape(2)
     starts = np.empty((b, 2), dtype)
     goal = np.empty((b, 2), dtype)
     for j, xy in enumerate("xy"):
@@ -266,30 +278,28 @@ def batch_inputs(case: Case, values: dict[str, np.ndarray], dtype):
         goal[:, j] = values.get(f"goal_{xy}", base_goal[j])
     leaves = {}
     for name in Params._fields:
-        base = float(np.asarray(getattr(case.params, name)))
-        leaves[name] = np.broadcast_to(np.asarray(values.get(name, base), dtype), (b,)).copy()
-    env = Env(
-        goal=goal,
-        obstacles=np.asarray(case.env.obstacles, dtype),
-        obstacle_radius=np.asarray(case.env.obstacle_radius, dtype),
-        robot_radius=np.asarray(case.env.robot_radius, dtype),
+        base = float(np.asarray(getattr(problem.params, name)))
+        leaves[name] = jnp.asarray(np.broadcast_to(np.asarray(values.get(name, base), dtype), (b,)))
+    env = problem.env._replace(
+        goal=jnp.asarray(goal),
+        obstacles=jnp.asarray(problem.env.obstacles, dtype),
+        obstacle_radius=jnp.asarray(problem.env.obstacle_radius, dtype),
+        robot_radius=jnp.asarray(problem.env.robot_radius, dtype),
     )
-    return starts, Params(**leaves), env
+    return jnp.asarray(starts), Params(**leaves), env
 
 
-@functools.partial(jax.jit, static_argnames="options")
-def _run_batch(starts, params: Params, env: Env, options: Options) -> Result:
-    # The one compiled program of a sweep: keyed by the shapes (chunk, obstacle
-    # count), the dtype and the static options, reused by every chunk.
-    return plan_batch(starts, params, env, options)
+def status_labels(codes: np.ndarray) -> np.ndarray:
+    """(R,) :class:`Status` codes -> (R,) labels (``"reached"``, ...), the ``status`` column."""
+    return np.asarray(Status.labels())[np.asarray(codes)]
 
 
-def run_chunk(case: Case, spec: SweepSpec, lo: int, hi: int, chunk: int, options: Options, dtype) -> dict:
+def run_chunk(problem: Problem, spec: SweepSpec, lo: int, hi: int, chunk: int, options: Options, dtype) -> Columns:
     """Runs rows ``lo:hi`` (at most ``chunk``) of one problem, padded to ``chunk`` rows.
 
     Returns:
       column name -> (hi - lo,) numpy array: the axis values (float64) and the
-      metrics of :data:`METRICS` (status and steps int32, floats in ``dtype``).
+      metrics of :data:`METRICS` (status labels, steps int32, floats in ``dtype``).
     """
     n = hi - lo
     if not 0 < n <= chunk:
@@ -297,12 +307,12 @@ def run_chunk(case: Case, spec: SweepSpec, lo: int, hi: int, chunk: int, options
     values = spec.rows(lo, hi)
     # Pad by repeating the last row: a valid run, so the padding cannot fail.
     padded = {k: np.concatenate([v, np.repeat(v[-1:], chunk - n)]) for k, v in values.items()}
-    starts, params, env = batch_inputs(case, padded, dtype)
-    res = _run_batch(starts, params, env, dataclasses.replace(options, record=False))
+    starts, params, env = batch_inputs(problem, padded, dtype)
+    res = plan_batch(starts, params, env, dataclasses.replace(options, record=False))
     res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
     cols = dict(values)
     cols.update(
-        status=res.status.astype(np.int32),
+        status=status_labels(res.status),
         steps=res.steps.astype(np.int32),
         e_rg=res.e_rg,
         d_trav=res.d_trav,
@@ -313,94 +323,124 @@ def run_chunk(case: Case, spec: SweepSpec, lo: int, hi: int, chunk: int, options
     return cols
 
 
+def _options_per_problem(problems: Sequence[Problem], options) -> list[Options]:
+    if options is None:
+        return [Options(max_steps=p.max_steps) for p in problems]
+    per = [options] * len(problems) if isinstance(options, Options) else list(options)
+    if len(per) != len(problems):
+        raise ValueError(f"got {len(per)} options for {len(problems)} problems")
+    return per
+
+
 def iter_chunks(
-    cases: Sequence[Case],
+    problems: Sequence[Problem],
     spec: SweepSpec,
     *,
     options: Options | Sequence[Options] | None = None,
     chunk: int = 4096,
     dtype=np.float32,
     skip: Callable[[Chunk], bool] | None = None,
-) -> Iterator[tuple[Chunk, dict]]:
+) -> Iterator[tuple[Chunk, Columns]]:
     """Yields ``(chunk, columns)`` for each chunk not skipped, in run order.
 
-    ``options`` is one :class:`Options` for every case or one per case (e.g.
-    each config's own ``max_steps``). Columns are those of :func:`run_chunk`
-    plus ``config`` (the case name) and ``run`` (the global run id, int64), first.
+    ``options`` is one :class:`Options` for every problem or one per problem
+    (default: ``Options(max_steps=problem.max_steps)``). Columns are those of
+    :func:`run_chunk` plus ``config`` (the problem's name) and ``run`` (the
+    global run id, int64), first.
     """
-    options = Options() if options is None else options
-    per_case = [options] * len(cases) if isinstance(options, Options) else list(options)
-    if len(per_case) != len(cases):
-        raise ValueError(f"got {len(per_case)} options for {len(cases)} cases")
-    for ch in chunks(spec, len(cases), chunk):
+    per_problem = _options_per_problem(problems, options)
+    for ch in chunks(spec, len(problems), chunk):
         if skip is not None and skip(ch):
             continue
-        cols = run_chunk(cases[ch.case], spec, ch.lo, ch.hi, chunk, per_case[ch.case], dtype)
+        cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype)
         n = ch.hi - ch.lo
         head = {
-            "config": np.full(n, cases[ch.case].name, dtype=object),
+            "config": np.full(n, problems[ch.case].name, dtype=object),
             "run": np.arange(ch.lo, ch.hi, dtype=np.int64) + ch.case * spec.runs,
         }
         yield ch, {**head, **cols}
 
 
-def columns_to_table(cols: dict):
-    """A ``pyarrow.Table`` of one chunk's columns (``config`` as a string column)."""
-    import pyarrow as pa
-
-    arrays = {k: pa.array(v.tolist() if k == "config" else v) for k, v in cols.items()}
-    return pa.table(arrays)
-
-
-def sweep(
-    cases: Case | Sequence[Case],
+def run_sweep(
+    problems: Problem | Sequence[Problem],
     spec: SweepSpec,
     *,
     options: Options | Sequence[Options] | None = None,
     chunk: int = 4096,
     dtype=np.float32,
     progress: Callable[[int, int], None] | None = None,
-):
-    """Runs a whole sweep in memory and returns one ``pyarrow.Table``, a row per run.
+) -> Columns:
+    """Runs a whole sweep in memory and returns its NumPy columns, a row per run.
 
     Args:
-      cases: one :class:`Case` (or :class:`config.Problem`) or several; several
-        problems with the same obstacle count share one compilation.
+      problems: one :class:`Problem` or several; several problems with the same
+        obstacle count share one compilation.
       spec: the :class:`SweepSpec`.
-      options: static :class:`Options`, one for all cases or one per case
-        (default ``Options()``; ``record`` is ignored: metrics only).
+      options: static :class:`Options`, one for all problems or one per problem
+        (default: each problem's ``max_steps``; ``record`` is ignored: metrics only).
       chunk: runs per compiled batch; memory is linear in it.
       dtype: float dtype of the runs (``numpy.float32`` or ``numpy.float64``;
         float64 needs ``jax_enable_x64``).
       progress: called as ``progress(runs_done, runs_total)`` after each chunk.
 
     Returns:
-      a table with columns ``config``, ``run``, the axes (``spec.names``) and
-      :data:`METRICS`.
+      column name -> (R,) array: ``config`` (str), ``run`` (int64), the axes
+      (``spec.names``, float64) and :data:`METRICS` (``status`` as labels).
+      ``iapf_jax.io.tables.write_table`` writes it as Parquet or CSV.
     """
-    import pyarrow as pa
-
-    cases = [cases] if isinstance(cases, Case) or hasattr(cases, "env") else list(cases)
-    cases = [Case(c.name, c.start, c.params, c.env) for c in cases]
-    total, done, tables = len(cases) * spec.runs, 0, []
-    for ch, cols in iter_chunks(cases, spec, options=options, chunk=chunk, dtype=dtype):
-        tables.append(columns_to_table(cols))
+    problems = [problems] if isinstance(problems, Problem) else list(problems)
+    total, done, parts = len(problems) * spec.runs, 0, []
+    for ch, cols in iter_chunks(problems, spec, options=options, chunk=chunk, dtype=dtype):
+        parts.append(cols)
         done += ch.hi - ch.lo
         if progress is not None:
             progress(done, total)
-    return pa.concat_tables(tables)
+    if not parts:
+        return {}
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def row_values(row: dict, names: Sequence[str]) -> dict[str, np.ndarray]:
+def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:
+    """Counts per status, success rate and D_trav statistics of the reached runs.
+
+    Args:
+      status: (R,) status labels (or :class:`Status` codes).
+      d_trav: (R,) path lengths.
+
+    Returns:
+      ``{"runs", "counts": {label: n}, "success_rate", "d_trav": {mean, std,
+      min, median, max} or None}`` (``d_trav`` None when no run reached).
+    """
+    status = np.asarray(status)
+    if status.dtype.kind in "iu":
+        status = status_labels(status)
+    d_trav = np.asarray(d_trav, np.float64)
+    n = len(status)
+    counts = {label: int(np.sum(status == label)) for label in Status.labels()}
+    reached = status == Status.REACHED.label
+    stats = None
+    if reached.any():
+        d = d_trav[reached]
+        stats = {
+            "mean": float(d.mean()),
+            "std": float(d.std()),
+            "min": float(d.min()),
+            "median": float(np.median(d)),
+            "max": float(d.max()),
+        }
+    return {"runs": n, "counts": counts, "success_rate": float(np.mean(reached)) if n else 0.0, "d_trav": stats}
+
+
+def row_values(row: dict, names: Sequence[str]) -> Columns:
     """The axis values of one table row as (1,) columns (for :func:`batch_inputs`)."""
     return {k: np.asarray([float(row[k])], np.float64) for k in names}
 
 
-def record_rows(case: Case, values: dict[str, np.ndarray], options: Options, dtype) -> Result:
+def record_rows(problem: Problem, values: Columns, options: Options, dtype) -> Result:
     """Re-runs a few rows with ``record=True`` (trajectories and force traces).
 
     Args:
-      case: the problem of the rows.
+      problem: the problem of the rows.
       values: axis name -> (K,) values of the K rows (K <= :data:`MAX_RECORD_ROWS`).
       options: the sweep's options (``record`` is switched on).
       dtype: the sweep's float dtype.
@@ -411,6 +451,6 @@ def record_rows(case: Case, values: dict[str, np.ndarray], options: Options, dty
     k = len(next(iter(values.values()))) if values else 0
     if not 0 < k <= MAX_RECORD_ROWS:
         raise SweepError(f"record between 1 and {MAX_RECORD_ROWS} rows at once, got {k}")
-    starts, params, env = batch_inputs(case, values, dtype)
-    res = _run_batch(starts, params, env, dataclasses.replace(options, record=True))
+    starts, params, env = batch_inputs(problem, values, dtype)
+    res = plan_batch(starts, params, env, dataclasses.replace(options, record=True))
     return jax.tree.map(np.asarray, res)

@@ -33,8 +33,8 @@ import numpy as np
 import optax
 
 from .batch import plan_batch
-from .metrics import GAINS, Smoothing, path_metrics
-from .types import Array, Env, Options, Params, Result, Status
+from .metrics import Smoothing, path_metrics
+from .types import GAINS, Array, Env, Options, Params, Result, Status
 
 # Log-spaced grid ranges of each gain (positive values only: the search is in log space).
 GRID_RANGES = {
@@ -47,6 +47,8 @@ GRID_RANGES = {
 }
 
 
+# Adam's step size in log(gain), the default of tune() and of `iapf tune --lr`.
+DEFAULT_LEARNING_RATE = 0.01
 # Default grid size: at most this many points, and 3 to this many values per gain.
 _GRID_BUDGET = 16384
 _GRID_AXIS_MAX = 33
@@ -93,11 +95,8 @@ def _exact(starts: Array, params: Params, env: Env, names, values: np.ndarray, m
     flat = jnp.asarray(np.repeat(values, n_s, axis=0), dtype)
     p = jax.tree.map(lambda x: jnp.full((n_c * n_s,), x, dtype), params)
     p = _with_gains(p, names, flat)
-    res = _jit_plan_batch(jnp.tile(starts, (n_c, 1)), p, env, Options(max_steps=max_steps))
+    res = plan_batch(jnp.tile(starts, (n_c, 1)), p, env, Options(max_steps=max_steps))
     return jax.tree.map(lambda x: np.asarray(x).reshape((n_c, n_s) + x.shape[1:]), res)
-
-
-_jit_plan_batch = jax.jit(plan_batch, static_argnames="options")
 
 
 def _score(res: Result, clearance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +124,7 @@ def tune(
     grid_points: int | None = None,
     n_seeds: int = 4,
     iters: int = 60,
-    learning_rate: float = 0.03,
+    learning_rate: float = DEFAULT_LEARNING_RATE,
     margin: float = 0.02,
     reach_slack: float = 0.9,
     penalty: float = 1e4,
@@ -137,7 +136,7 @@ def tune(
       starts: (S,) or (S, 2) start points (one or many), float.
       params: :class:`Params` of scalars: the gains before tuning and the fixed rest.
       env: :class:`Env`.
-      names: the gains to tune, a subset of ``metrics.GAINS``.
+      names: the gains to tune, a subset of ``types.GAINS``.
       clearance: the least min clearance every tuned run must keep.
       max_steps: step limit of the exact runs.
       grid_points: grid values per gain in stage 1; default: as many as keep the

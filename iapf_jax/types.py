@@ -1,30 +1,62 @@
-"""Pytrees and codes shared by the whole package.
+"""Pytrees, codes and bounds shared by the whole package.
 
 ``Params`` and ``Env`` hold traced arrays (gains, goal, obstacles); ``Options``
 holds static settings (loop bounds, method, what to record) and is hashable so it
-can be a ``static_argnames`` argument of ``jax.jit``.
+can be a static argument of ``jax.jit``; ``Problem`` bundles one start, its
+params and env (a pytree whose name and step limit are static).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import NamedTuple, Optional
+import math
+from typing import Any, Literal, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 
 Array = jax.Array
+# What a pytree leaf may hold where it enters: a JAX or NumPy array, or a Python number.
+ArrayLike = jax.typing.ArrayLike
+
+ForceKind = Literal["grad", "eq22"]
+ObstacleLoop = Literal["auto", "unrolled", "vectorized"]
+LoopKind = Literal["while", "scan", "checkpointed"]
+Engine = Literal["pool", "vmap"]
+Precision = Literal["float32", "float64"]
 
 
 class Status(enum.IntEnum):
-    """Outcome of one planner run (the ``status`` field of :class:`Result`)."""
+    """Outcome of one planner run (the ``status`` field of :class:`Result`).
+
+    ``Status.REACHED.label`` is the lowercase name used in tables and JSON;
+    ``Status.from_label("reached")`` is its inverse.
+    """
 
     RUNNING = 0  # only ever seen inside the loop
     REACHED = 1  # a visited point lies within ``tol`` of the goal
     TRAPPED = 2  # no net progress over a window (see ``Options.trap_window``)
     COLLIDED = 3  # a visited point lies on or inside an obstacle
     MAX_STEPS = 4  # ``Options.max_steps`` moves without any of the above
+
+    @property
+    def label(self) -> str:
+        """The lowercase name (``"reached"``, ``"max_steps"``, ...)."""
+        return self.name.lower()
+
+    @classmethod
+    def labels(cls) -> tuple[str, ...]:
+        """Every label, indexed by code."""
+        return tuple(s.label for s in cls)
+
+    @classmethod
+    def from_label(cls, label: str) -> Status:
+        """The status of a label; ValueError for an unknown one."""
+        try:
+            return cls[label.upper()]
+        except KeyError:
+            raise ValueError(f"unknown status {label!r} (statuses: {', '.join(cls.labels())})") from None
 
 
 class Params(NamedTuple):
@@ -54,6 +86,22 @@ class Params(NamedTuple):
 # The gains of Params (the fields that are not step length or tolerance): what a
 # sweep may vary, tuning may tune and a config must keep non-negative.
 GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
+# Fields that must be strictly positive (a zero step, tolerance or radius has no meaning).
+POSITIVE = ("r", "c", "tol")
+
+
+def param_bound_error(name: str, value: float) -> str | None:
+    """Why ``value`` is out of bounds for the :class:`Params` field ``name`` (None when it is fine).
+
+    The one statement of the bounds, used by configs and sweep axes alike.
+    """
+    if not math.isfinite(value):
+        return f"{name} must be finite, got {value!r}"
+    if name in POSITIVE and value <= 0:
+        return f"{name} must be > 0, got {value}"
+    if name in GAINS and value < 0:
+        return f"{name} must be >= 0, got {value}"
+    return None
 
 
 class Env(NamedTuple):
@@ -95,14 +143,38 @@ def make_env(goal, obstacles, obstacle_radius=None, robot_radius=0.0, dtype=None
     )
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """One planning problem: a pytree of ``start``, ``params`` and ``env``.
+
+    ``name`` and ``max_steps`` are static (metadata of the pytree), so a
+    ``Problem`` can be passed through ``jax.jit``/``jax.tree.map`` whole.
+
+    Attributes:
+      start: (2,) start.
+      params: :class:`Params`.
+      env: :class:`Env`.
+      name: a short name (a config file's stem).
+      max_steps: the step limit (a static setting, so kept apart from params).
+    """
+
+    start: Any
+    params: Params
+    env: Env
+    name: str = dataclasses.field(default="problem", metadata={"static": True})
+    max_steps: int = dataclasses.field(default=5000, metadata={"static": True})
+
+
 @dataclasses.dataclass(frozen=True)
 class Options:
     """Static settings of a run (hashable; pass as a static argument to jit).
 
     Attributes:
-      method: ``"iapf"`` (sigmoid repulsion, adaptive r_i/eta_i, aux force v) or
+      method: a registered method (:data:`iapf_jax.potentials.METHODS`):
+        ``"iapf"`` (sigmoid repulsion, adaptive r_i/eta_i, aux force v) or
         ``"tapf"`` (the traditional APF of eqs 1-11).
-      aux: add the auxiliary force v of eq 18 (I-APF only).
+      aux: add the auxiliary force v of eq 18 (methods that have one).
       force: ``"grad"`` (forces are ``-jax.grad`` of the potential, the reading
         that reproduces Table III) or ``"eq22"`` (the paper's printed closed
         form, kept for comparison; I-APF only).
@@ -113,11 +185,9 @@ class Options:
         place, or settled, nets ~0; one walking a smooth path nets ~window * c).
       record: also return the trajectory and the force trace.
       obstacle_loop: how the sum over obstacles is written (the same function;
-        a speed trade-off only): ``"auto"`` (default), a Python loop over the
-        obstacles up to 32 of them, one op on the (N, 2) array above (compile
-        time grows with the unrolled count); ``"unrolled"``; ``"vectorized"``.
-        Measured on a 2-core CPU (docs/performance.md): in ``plan_batch`` the
-        unrolled form is about 2x faster for E6's 12 obstacles.
+        a speed trade-off only): ``"auto"`` (default) unrolls it up to
+        :data:`iapf_jax.potentials.UNROLL_MAX` obstacles and is one op on the
+        (N, 2) array above; ``"unrolled"``; ``"vectorized"``.
       loop: the loop kind (same status, steps and metrics; a transform trade-off):
         ``"while"``: ``lax.while_loop``, stops at the outcome; jit, vmap and
         forward mode (``jvp``/``jacfwd``) only.
@@ -133,25 +203,33 @@ class Options:
 
     method: str = "iapf"
     aux: bool = True
-    force: str = "grad"
+    force: ForceKind = "grad"
     max_steps: int = 5000
     trap_window: int = 100
     trap_ratio: float = 0.1
     record: bool = False
-    obstacle_loop: str = "auto"
-    loop: str = "while"
+    obstacle_loop: ObstacleLoop = "auto"
+    loop: LoopKind = "while"
 
     def __post_init__(self):
-        if self.method not in ("iapf", "tapf"):
-            raise ValueError(f"method must be 'iapf' or 'tapf', got {self.method!r}")
-        if self.force not in ("grad", "eq22"):
-            raise ValueError(f"force must be 'grad' or 'eq22', got {self.force!r}")
-        if self.obstacle_loop not in ("auto", "unrolled", "vectorized"):
-            raise ValueError(f"obstacle_loop must be auto|unrolled|vectorized, got {self.obstacle_loop!r}")
-        if self.loop not in ("while", "scan", "checkpointed"):
-            raise ValueError(f"loop must be while|scan|checkpointed, got {self.loop!r}")
+        _one_of("force", self.force, ForceKind)
+        _one_of("obstacle_loop", self.obstacle_loop, ObstacleLoop)
+        _one_of("loop", self.loop, LoopKind)
+        if not isinstance(self.method, str):
+            raise ValueError(f"method must be a method name, got {self.method!r}")
         if self.max_steps < 1 or self.trap_window < 1:
             raise ValueError("max_steps and trap_window must be positive")
+
+
+def literal_values(kind) -> tuple[str, ...]:
+    """The strings a ``Literal`` type admits (``literal_values(LoopKind)``)."""
+    return tuple(kind.__args__)
+
+
+def _one_of(name: str, value, kind) -> None:
+    allowed = literal_values(kind)
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {'|'.join(allowed)}, got {value!r}")
 
 
 class Result(NamedTuple):
@@ -179,3 +257,17 @@ class Result(NamedTuple):
     final: Array
     trajectory: Optional[Array] = None
     forces: Optional[Array] = None
+
+
+def as_dtype(start, params: Params, env: Env) -> tuple[Array, Params, Env]:
+    """Casts ``start``, ``params`` and ``env`` to one float dtype: ``start``'s, else JAX's default float.
+
+    The dtype rule of every entry point (``plan``, ``plan_batch``, metrics).
+    """
+    start = jnp.asarray(start)
+    dtype = start.dtype if jnp.issubdtype(start.dtype, jnp.floating) else jnp.zeros(()).dtype
+
+    def cast(x):
+        return jnp.asarray(x, dtype)
+
+    return cast(start), jax.tree.map(cast, params), jax.tree.map(cast, env)

@@ -16,3 +16,25 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+from iapf_jax import load_paper_problems, paper  # noqa: E402
+
+
+def _paper_runs(dtype):
+    problems = load_paper_problems(dtype=dtype)
+    return problems, paper.run_all(problems)
+
+
+@pytest.fixture(scope="session")
+def paper_runs64():
+    """E1-E6 in float64: (problems, paper.run_all(problems)); shared by the Table III and the CLI tests."""
+    return _paper_runs(jnp.float64)
+
+
+@pytest.fixture(scope="session")
+def paper_runs32():
+    """E1-E6 in float32, as :func:`paper_runs64`."""
+    return _paper_runs(jnp.float32)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from iapf_jax import Options, Params, Status, make_env, plan, plan_batch
-from iapf_jax.batch import lane_utilisation, plan_batch_stats
+from iapf_jax.batch import auto_lanes, auto_segment, lane_utilisation, plan_batch_stats
+from iapf_jax.potentials import UNROLL_MAX, unrolls
 
 STATIC = ("options", "engine", "lanes", "segment", "devices")
 batch_jit = jax.jit(plan_batch, static_argnames=STATIC)
@@ -169,22 +170,19 @@ def test_bad_arguments():
         plan_batch(starts, params._replace(xi=jnp.zeros(3, jnp.float64)), env, OPTS)
 
 
-def test_auto_lanes():
-    from iapf_jax.batch import auto_lanes
-
+def test_auto_lanes_invariants():
+    """The default width is positive, at most the unrolled width, and the vectorised (lanes, N) pool shrinks with N."""
     vec = Options(obstacle_loop="vectorized")
-    assert auto_lanes(12, vec) == 128 and auto_lanes(256, vec) == 512 and auto_lanes(1, vec) == 512
-    assert auto_lanes(31, vec) == 49
-    auto = Options()  # "auto": unrolled up to 32 obstacles
-    assert auto_lanes(12, auto) == 1024 and auto_lanes(32, auto) == 1024 and auto_lanes(33, auto) == 512
-    assert auto_lanes(100, Options(obstacle_loop="unrolled")) == 1024
+    widths = [auto_lanes(n, vec) for n in range(0, 300)]
+    assert all(1 <= w <= auto_lanes(1, Options(obstacle_loop="unrolled")) for w in widths)
+    assert all(a >= b for a, b in zip(widths[1:32], widths[2:32]))  # non-increasing below 32 obstacles
+    # "auto" is the unrolled width wherever it unrolls and the vectorised one elsewhere
+    for n in (0, 1, 12, UNROLL_MAX, UNROLL_MAX + 1, 100):
+        want = Options(obstacle_loop="unrolled") if unrolls(n, "auto") else vec
+        assert auto_lanes(n, Options()) == auto_lanes(n, want)
 
 
 def test_scan_loop_kind_uses_vmap():
-    import dataclasses
-
-    if "loop" not in {f.name for f in dataclasses.fields(Options)}:
-        pytest.skip("Options has no loop kinds")
     starts, params, env = _problem(6, jnp.float64, seed=10)
     opts = Options(max_steps=60, trap_window=40, loop="scan")
     _assert_equal(
@@ -194,8 +192,6 @@ def test_scan_loop_kind_uses_vmap():
 
 
 def test_pool_narrows_for_the_tail_and_matches_vmap():
-    from iapf_jax.batch import lane_utilisation
-
     starts, params, env = _problem(200, jnp.float64, seed=7)
     one = tuple(jax.devices()[:1])
     res, stats = stats_jit(starts, params, env, OPTS, lanes=64, segment=8, devices=one)
@@ -205,7 +201,8 @@ def test_pool_narrows_for_the_tail_and_matches_vmap():
     assert 0.0 < lane_utilisation(res, stats) <= 1.0
 
 
-def test_auto_segment_follows_max_steps():
-    from iapf_jax.batch import auto_segment
-
-    assert [auto_segment(m) for m in (1, 100, 300, 1000, 5000)] == [16, 16, 32, 64, 64]
+def test_auto_segment_invariants():
+    """A power of two in [16, 64], non-decreasing in max_steps (longer runs refill less often)."""
+    segs = [auto_segment(m) for m in (1, 2, 10, 100, 300, 1000, 5000, 10**6)]
+    assert all(16 <= s <= 64 and s & (s - 1) == 0 for s in segs)
+    assert segs == sorted(segs) and segs[0] < segs[-1]

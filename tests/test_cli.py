@@ -5,11 +5,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from iapf_jax import cli, reproduce
+from iapf_jax import cli, paper
+from iapf_jax.io.config import config_dir
 
-CFG = reproduce.default_config_dir()
+CFG = config_dir()
 
 
 def _lines(capsys):
@@ -45,30 +47,54 @@ def test_run_table_and_plot(tmp_path, capsys):
     assert not [p for p in png.parent.iterdir() if p.name.startswith(".")]  # no temporary left
 
 
-@pytest.mark.parametrize("argv,words", [
-    (["run"], "the following arguments are required"),
-    (["run", str(CFG / "e1.toml"), "--method", "bogus"], "invalid choice"),
-    (["run", str(CFG / "e1.toml"), "--precision", "float16"], "invalid choice"),
-    (["run", str(CFG / "e1.toml"), "--plot", "out.jpg"], "must end in .png, .pdf or .svg"),
-    (["frobnicate"], "invalid choice"),
-    ([], "required"),
-])
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["run"], "the following arguments are required"),
+        (["run", str(CFG / "e1.toml"), "--method", "bogus"], "invalid choice"),
+        (["run", str(CFG / "e1.toml"), "--precision", "float16"], "invalid choice"),
+        (["run", str(CFG / "e1.toml"), "--plot", "out.jpg"], "must end in .png, .pdf or .svg"),
+        (["frobnicate"], "invalid choice"),
+        ([], "required"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(capsys, argv, words):
     assert cli.main(argv) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1 and words in err
 
 
-def test_reproduce_writes_table_and_figures(tmp_path, capsys):
+@pytest.fixture
+def cached_runs(paper_runs64, monkeypatch):
+    """``paper.run_all`` answered from the session's float64 runs (the numbers are test_paper's concern)."""
+    problems, runs = paper_runs64
+    runs = [dict(r) for r in runs]  # a test may replace a result without touching the session's
+
+    def run_all(given):
+        assert [p.name for p in given] == [p.name for p in problems]
+        return runs
+
+    monkeypatch.setattr(paper, "run_all", run_all)
+    return runs
+
+
+def test_reproduce_writes_table_and_figures(tmp_path, capsys, cached_runs):
     assert cli.main(["reproduce", "--out", str(tmp_path), "--json"]) == 0
     rows, _ = _lines(capsys)
-    assert [r["env"] for r in rows] == list(reproduce.PAPER_TABLE3) and all(r["match"] for r in rows)
+    assert [r["env"] for r in rows] == list(paper.PAPER_TABLE3) and all(r["match"] for r in rows)
     assert all(r["tapf_status"] == "trapped" and r["no_v_status"] == "trapped" for r in rows)
     saved = json.loads((tmp_path / "table3.json").read_text())
     assert saved == rows
     for name in ("paths.png", "forces.png", "forces_no_v.png", "surfaces.png"):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     assert "| E6 | 6 | 1422 | 1422 |" in (tmp_path / "table3.md").read_text()
+
+
+def test_reproduce_exits_1_when_a_row_does_not_match(tmp_path, capsys, cached_runs):
+    cached_runs[3]["I-APF"] = cached_runs[3]["I-APF"]._replace(steps=np.asarray(1198, np.int32))
+    assert cli.main(["reproduce", "--out", str(tmp_path), "--json"]) == 1
+    rows, _ = _lines(capsys)
+    assert [r["match"] for r in rows] == [True, True, True, False, True, True]
 
 
 def test_reproduce_bad_config_dir(tmp_path, capsys):
@@ -92,15 +118,21 @@ def test_json_has_no_infinity_without_obstacles(tmp_path, capsys):
     assert "Infinity" not in out and json.loads(out)["min_clearance"] is None
 
 
-@pytest.mark.parametrize("argv,words", [
-    (["reproduce", "--out", "__FILE__"], "exists and is not a folder"),
-    (["run", str(CFG / "e1.toml"), "--plot", "__DIR__"], "must end in"),
-    (["run", str(CFG / "e1.toml"), "--plot", "__FILE__/x.png"], "not a writable folder"),
-    (["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/t.txt"], "name it .parquet or .csv"),
-    (["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/d.parquet"], "is a folder"),
-    (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "10,5"], "equals env.goal"),
-    (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "5,5"], "is inside obstacle 0"),
-])
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["reproduce", "--out", "__FILE__"], "exists and is not a folder"),
+        (["run", str(CFG / "e1.toml"), "--plot", "__DIR__"], "must end in"),
+        (["run", str(CFG / "e1.toml"), "--plot", "__FILE__/x.png"], "not a writable folder"),
+        (
+            ["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/t.txt"],
+            "name it with one of .parquet",
+        ),
+        (["sweep", str(CFG / "e1.toml"), "--set", "xi=0.1,0.2", "--out", "__DIR__/d.parquet"], "is a folder"),
+        (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "10,5"], "equals env.goal"),
+        (["tune", str(CFG / "e1.toml"), "--params", "xi", "--start", "5,5"], "is inside obstacle 0"),
+    ],
+)
 def test_bad_output_paths_and_starts_fail_before_any_work(tmp_path, capsys, argv, words):
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")

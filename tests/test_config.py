@@ -1,13 +1,16 @@
 """Config loading: the paper configs load; every bad input is one line naming the file and key."""
 
 import math
+import re
+import tomllib
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import iapf_jax as ia
-from iapf_jax import cli, reproduce
+from iapf_jax import cli, paper
+from iapf_jax.io.config import config_dir
 
 GOOD = """
 [env]
@@ -49,9 +52,9 @@ def test_dump_config_round_trips(tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("name", list(reproduce.PAPER_TABLE3))
+@pytest.mark.parametrize("name", list(paper.PAPER_TABLE3))
 def test_paper_configs(name):
-    prob = ia.load_config(reproduce.default_config_dir() / f"{name}.toml", jnp.float64)
+    prob = ia.load_config(config_dir() / f"{name}.toml", jnp.float64)
     assert float(prob.params.r) == 4.0 and float(prob.params.n_adapt) == 1.0 and float(prob.params.eta) == 2.0
     np.testing.assert_array_equal(prob.start, [0.0, 5.0])
     np.testing.assert_array_equal(prob.env.goal, [10.0, 5.0])
@@ -67,10 +70,14 @@ BAD = [
     (lambda t: t.replace("xi = 0.15", 'xi = "big"'), "params.xi: expected a number"),
     (lambda t: t.replace("xi = 0.15", "xi = true"), "params.xi: expected a number"),
     (lambda t: t.replace("start = [0.0, 5.0]", "start = [0.0, 5.0, 1.0]"), "env.start: expected a list of 2"),
-    (lambda t: t.replace("obstacles = [[5.0, 5.0], [7.0, 3.0, 0.5]]", "obstacles = [[5.0]]"),
-     "env.obstacles[0]: expected a list of 2 or 3"),
-    (lambda t: t.replace("obstacles = [[5.0, 5.0], [7.0, 3.0, 0.5]]", "obstacles = 5"),
-     "env.obstacles: expected a list"),
+    (
+        lambda t: t.replace("obstacles = [[5.0, 5.0], [7.0, 3.0, 0.5]]", "obstacles = [[5.0]]"),
+        "env.obstacles[0]: expected a list of 2 or 3",
+    ),
+    (
+        lambda t: t.replace("obstacles = [[5.0, 5.0], [7.0, 3.0, 0.5]]", "obstacles = 5"),
+        "env.obstacles: expected a list",
+    ),
     (lambda t: t.replace("m = 0.1", "m = nan"), "params.m: must be finite"),
     (lambda t: t.replace("goal = [10.0, 5.0]", "goal = [inf, 5.0]"), "env.goal[0]: must be finite"),
     (lambda t: t.replace("c = 0.01", "c = 0.0"), "params.c: must be > 0"),
@@ -113,7 +120,16 @@ def test_not_utf8(tmp_path, capsys):
     assert "malformed TOML" in capsys.readouterr().err
 
 
-def test_finite_check_helper_rejects_inf():
-    with pytest.raises(ia.ConfigError):
-        ia.problem_from_dict({"env": {"start": [0, 0], "goal": [math.inf, 1], "obstacles": []},
-                              "params": {}}, "x.toml")
+def test_non_finite_values_are_refused_naming_the_key():
+    good = tomllib.loads(GOOD)
+    assert ia.problem_from_dict(good, "x.toml").name == "x"  # the base config is valid: only the edit fails
+    for table, key, value, where in (
+        ("env", "goal", [math.inf, 1.0], "env.goal[0]"),
+        ("env", "start", [0.0, math.nan], "env.start[1]"),
+        ("params", "xi", math.inf, "params.xi"),
+        ("params", "c", -math.inf, "params.c"),
+    ):
+        bad = {t: dict(v) for t, v in good.items()}
+        bad[table][key] = value
+        with pytest.raises(ia.ConfigError, match=re.escape(f"x.toml: {where}: must be finite")):
+            ia.problem_from_dict(bad, "x.toml")

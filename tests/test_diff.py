@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 from iapf_jax import Options, Status, load_config, plan
-from iapf_jax.metrics import GAINS, Smoothing, metric_grad, path_metrics
-from iapf_jax.planner import checkpoint_block
+from iapf_jax import GAINS
+from iapf_jax.metrics import Smoothing, metric_grad, path_metrics
+from iapf_jax.loops import checkpoint_block
 from iapf_jax.types import Env
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
@@ -160,7 +161,7 @@ def test_grads_finite_for_every_outcome(problems, metrics_fn, jac_fn):
     cases = {
         Status.REACHED: (goal + jnp.asarray([0.003, 0.0], F64), params),  # inside tol: zero moves
         Status.COLLIDED: (env.obstacles[0], params),  # on the point obstacle: zero distance
-        Status.TRAPPED: (start, params._replace(n_aux=jnp.asarray(1e3, F64))),  # v ~ 0: trapped (ERRATA)
+        Status.TRAPPED: (start, params._replace(n_aux=jnp.asarray(1e3, F64))),  # v ~ 0: trapped (docs/reading.md)
         Status.MAX_STEPS: (start, params._replace(c=jnp.asarray(0.005, F64))),  # 1500 moves of 0.005 < 10
     }
     for want, (x0, p) in cases.items():

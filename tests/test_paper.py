@@ -4,32 +4,27 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from iapf_jax import Status, reproduce
+from iapf_jax import Status, load_paper_problems, paper
 
-# Where x stops increasing for the I-APF without v (ERRATA: 419, 878, 460, 397, 150, 175).
+# Where x stops increasing for the I-APF without v (docs/reading.md: 419, 878, 460, 397, 150, 175).
 NO_V_STALL = {"e1": 419, "e2": 878, "e3": 460, "e4": 397, "e5": 150, "e6": 175}
-# Where the T-APF oscillates in place (ERRATA: E1 near x = 3.84, E2 near 7.82).
+# Where the T-APF oscillates in place (docs/reading.md: E1 near x = 3.84, E2 near 7.82).
 TAPF_STALL_X = {"e1": 3.84, "e2": 7.82}
 
 
-def _runs(dtype):
-    problems = reproduce.load_paper_problems(dtype=dtype)
-    return problems, reproduce.run_all(problems)
+@pytest.fixture
+def runs64(paper_runs64):
+    return paper_runs64
 
 
-@pytest.fixture(scope="module")
-def runs64():
-    return _runs(jnp.float64)
-
-
-@pytest.fixture(scope="module")
-def runs32():
-    return _runs(jnp.float32)
+@pytest.fixture
+def runs32(paper_runs32):
+    return paper_runs32
 
 
 @pytest.fixture(params=["float64", "float32"])
 def paper_runs(request):
-    problems, runs = request.getfixturevalue("runs64" if request.param == "float64" else "runs32")
+    problems, runs = request.getfixturevalue(f"paper_runs{request.param[-2:]}")
     return request.param, problems, runs
 
 
@@ -37,7 +32,7 @@ def test_table3_exact(paper_runs):
     """Reached, steps equal, E_rg to 4 decimals, D_trav to 2, in both precisions."""
     _, problems, runs = paper_runs
     for prob, run in zip(problems, runs):
-        steps, e_rg, d_trav = reproduce.PAPER_TABLE3[prob.name]
+        steps, e_rg, d_trav = paper.PAPER_TABLE3[prob.name]
         res = run["I-APF"]
         assert int(res.status) == Status.REACHED, prob.name
         assert int(res.steps) == steps, prob.name
@@ -81,7 +76,7 @@ def test_tapf_oscillates_in_front_of_obstacle(paper_runs):
 
 
 def test_no_path_touches_an_obstacle(paper_runs):
-    """Closest approach over all six is 0.25 (E2), as ERRATA says."""
+    """Closest approach over all six is 0.25 (E2), as docs/reading.md says."""
     _, problems, runs = paper_runs
     clear = [float(r["I-APF"].min_clearance) for r in runs]
     assert min(clear) > 0.2
@@ -103,14 +98,14 @@ def test_float32_close_to_float64(runs32, runs64):
 
 
 def test_eq22_as_printed_does_not_reproduce():
-    """ERRATA 2: with the printed closed form E4-E6 take about 100 extra steps."""
+    """docs/reading.md R2: with the printed closed form E4-E6 take about 100 extra steps."""
     import jax
 
     from iapf_jax import Options, plan
 
-    problems = reproduce.load_paper_problems(dtype=jnp.float64)
+    problems = load_paper_problems(dtype=jnp.float64)
     jplan = jax.jit(plan, static_argnames="options")
     for prob in problems[3:]:
         res = jplan(prob.start, prob.params, prob.env, Options(force="eq22"))
-        extra = int(res.steps) - reproduce.PAPER_TABLE3[prob.name][0]
+        extra = int(res.steps) - paper.PAPER_TABLE3[prob.name][0]
         assert int(res.status) == Status.REACHED and 50 < extra < 150, (prob.name, extra)

@@ -14,9 +14,9 @@ F64 = jnp.float64
 
 
 def _problem(name="e6", dtype=F64):
-    from iapf_jax import reproduce
+    from iapf_jax.io.config import config_dir
 
-    return ia.load_config(reproduce.default_config_dir() / f"{name}.toml", dtype)
+    return ia.load_config(config_dir() / f"{name}.toml", dtype)
 
 
 def _same(a, b):
@@ -67,8 +67,9 @@ def test_record_buffers_are_consistent():
     np.testing.assert_allclose(forces[:k, 3], forces[:k, 1] + forces[:k, 2])  # eq 19
     # each move is c along (F_x, F_ynew), eqs 10-11
     heading = np.arctan2(forces[:k, 3], forces[:k, 0])
-    np.testing.assert_allclose(np.diff(traj[: k + 1], axis=0), 0.01 * np.stack([np.cos(heading), np.sin(heading)], 1),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.diff(traj[: k + 1], axis=0), 0.01 * np.stack([np.cos(heading), np.sin(heading)], 1), atol=1e-12
+    )
 
 
 def test_max_steps_status():
@@ -144,9 +145,14 @@ def random_runs(draw):
     start = (draw(_coord), draw(_coord))
     goal = (draw(_coord), draw(_coord))
     params = ia.Params(
-        xi=draw(st.floats(0.01, 2.0)), eta=draw(st.floats(0.0, 5.0)), r=draw(st.floats(0.1, 6.0)),
-        m=draw(st.sampled_from([0.1, 1.0, 6.0, 50.0])), n_aux=draw(st.floats(0.0, 5.0)),
-        n_adapt=draw(st.floats(0.0, 3.0)), c=draw(st.sampled_from([0.01, 0.05])), tol=0.02,
+        xi=draw(st.floats(0.01, 2.0)),
+        eta=draw(st.floats(0.0, 5.0)),
+        r=draw(st.floats(0.1, 6.0)),
+        m=draw(st.sampled_from([0.1, 1.0, 6.0, 50.0])),
+        n_aux=draw(st.floats(0.0, 5.0)),
+        n_adapt=draw(st.floats(0.0, 3.0)),
+        c=draw(st.sampled_from([0.01, 0.05])),
+        tol=0.02,
     )
     method = draw(st.sampled_from(["iapf", "tapf"]))
     return obstacles, radii, start, goal, params, method

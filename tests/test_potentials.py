@@ -54,7 +54,7 @@ def test_iapf_grad_equals_hand_derived(q, radius):
     fx, fy, v, fynew, f_rep, _ = ia.force_terms(q, params, env)
     np.testing.assert_allclose([fx, fy], f_hand, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(f_rep, f_rep_hand, rtol=1e-10, atol=1e-12)
-    # eq 18 with the reproducing sign (ERRATA 3), and eq 19
+    # eq 18 with the reproducing sign (docs/reading.md, R3), and eq 19
     v_hand = f_rep_hand[0] / (1 + np.exp(3.0 * f_hand[0] - f_hand[1]))
     np.testing.assert_allclose(v, v_hand, rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(fynew, f_hand[1] + v_hand, rtol=1e-10, atol=1e-12)
@@ -64,8 +64,9 @@ def test_iapf_grad_equals_hand_derived(q, radius):
 def test_tapf_grad_equals_eq4(q):
     params, env = _setup()
     q = jnp.asarray(q)
-    np.testing.assert_allclose(-jax.grad(ia.tapf_potential)(q, params, env), _tapf_force_by_hand(q, params, env),
-                               rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        -jax.grad(ia.tapf_potential)(q, params, env), _tapf_force_by_hand(q, params, env), rtol=1e-10, atol=1e-12
+    )
 
 
 def test_tapf_repulsion_vanishes_beyond_r():
@@ -76,15 +77,16 @@ def test_tapf_repulsion_vanishes_beyond_r():
 
 
 def test_eq22_is_the_gradient_without_the_exp_factor():
-    """ERRATA 2: eq 22 as printed equals the true gradient with m e^{m(S-r)} replaced by m."""
+    """docs/reading.md R2: eq 22 as printed equals the true gradient with m e^{m(S-r)} replaced by m."""
     params, env = _setup()
     q = jnp.asarray([4.2, 5.1])
     o = np.asarray(env.obstacles)
     r_i, eta_i = (np.asarray(a) for a in ia.adaptive_gains(params, env))
     S = np.linalg.norm(np.asarray(q) - o, axis=1)
     e = np.exp(6.0 * (S - r_i))
-    printed = np.sum((0.5 * eta_i * (1 / (S**3 * (1 + e)) + 6.0 / (S**2 * (1 + e) ** 2)))[:, None]
-                     * (np.asarray(q) - o), axis=0)
+    printed = np.sum(
+        (0.5 * eta_i * (1 / (S**3 * (1 + e)) + 6.0 / (S**2 * (1 + e) ** 2)))[:, None] * (np.asarray(q) - o), axis=0
+    )
     np.testing.assert_allclose(ia.iapf_repulsive_force_eq22(q, params, env), printed, rtol=1e-10)
     true = -jax.grad(ia.iapf_repulsive_potential)(q, params, env)
     assert np.max(np.abs(np.asarray(true) - printed)) > 1e-3
@@ -104,14 +106,21 @@ def test_adaptive_gains_match_the_papers_e3_values():
 def test_finite_at_singular_points(fn, dtype):
     """On an obstacle centre, on an obstacle surface, at the goal, with a huge sigmoid exponent."""
     params, env = _setup(dtype, radius=0.25)
-    for m in (6.0, 1e6):
-        p = params._replace(m=jnp.asarray(m, dtype))
-        for q in ([5.0, 5.0], [5.25, 5.0], [10.0, 5.0], [9.0, 4.0]):
-            q = jnp.asarray(q, dtype)
-            val, grad = jax.value_and_grad(fn)(q, p, env)
-            assert np.isfinite(val) and np.all(np.isfinite(grad)), (q, m)
-            hess = jax.hessian(fn)(q, p, env)
-            assert np.all(np.isfinite(hess)), (q, m)
+    # one compiled call for every point and m (jitted: eager Hessians cost seconds of dispatch)
+    qs = jnp.asarray([[5.0, 5.0], [5.25, 5.0], [10.0, 5.0], [9.0, 4.0]], dtype)
+    ms = jnp.asarray([6.0, 1e6], dtype)
+
+    @jax.jit
+    def at(q, m):
+        p = params._replace(m=m)
+        val, grad = jax.value_and_grad(fn)(q, p, env)
+        return val, grad, jax.hessian(fn)(q, p, env)
+
+    val, grad, hess = jax.vmap(jax.vmap(at, in_axes=(0, None)), in_axes=(None, 0))(qs, ms)
+    assert val.shape == (2, 4) and grad.shape == (2, 4, 2) and hess.shape == (2, 4, 2, 2)
+    assert val.dtype == dtype and hess.dtype == dtype
+    for x in (val, grad, hess):
+        assert np.all(np.isfinite(x)), np.argwhere(~np.isfinite(np.asarray(x)))
 
 
 def test_safe_norm_gradient_at_zero():

@@ -1,7 +1,6 @@
 """Sweeps: axis parsing, batch == single run, chunk invariance, one compilation, CLI, resume, plots."""
 
 import dataclasses
-import importlib
 import json
 from pathlib import Path
 
@@ -11,16 +10,17 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from iapf_jax import Status
+from iapf_jax import sweep as sw
 from iapf_jax.cli import main
-from iapf_jax.config import dump_config, load_config
+from iapf_jax.io.config import dump_config, load_config
+from iapf_jax.io.tables import column, columns_to_table
 from iapf_jax.planner import plan
 from iapf_jax.types import Options
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
 E1, E6 = str(CONFIGS / "e1.toml"), str(CONFIGS / "e6.toml")
 MAX_STEPS = 1500
-# The module, not the function ``iapf_jax.sweep`` that the package re-exports over its name.
-sw = importlib.import_module("iapf_jax.sweep")
 
 
 def _one_line_error(capsys, argv) -> str:
@@ -109,22 +109,22 @@ def test_batch_equals_single_run_and_iapf_run(tmp_path, capsys):
     axes = ("xi=0.15,0.25", "start_y=4,5.5", "goal_x=9.5,10")
     spec = sw.SweepSpec(axes=tuple(sw.parse_set(a) for a in axes))
     opts = Options(max_steps=MAX_STEPS)
-    table = sw.sweep(prob, spec, options=opts, chunk=3, dtype=np.float64)  # chunks 3, 3, 2 (+1 pad)
-    assert table.num_rows == 8 and table.column("run").to_pylist() == list(range(8))
-    single = jax.jit(plan, static_argnames="options")
-    rows = table.to_pylist()
+    cols = sw.run_sweep(prob, spec, options=opts, chunk=3, dtype=np.float64)  # chunks 3, 3, 2 (+1 pad)
+    assert all(isinstance(v, np.ndarray) and len(v) == 8 for v in cols.values())
+    assert cols["run"].tolist() == list(range(8))
+    rows = columns_to_table(cols).to_pylist()
     for row in rows:
         start = jnp.asarray([0.0, row["start_y"]])
-        res = single(
+        res = plan(
             start,
             prob.params._replace(xi=jnp.asarray(row["xi"])),
             prob.env._replace(goal=jnp.asarray([row["goal_x"], 5.0])),
             opts,
         )
-        assert (row["status"], row["steps"]) == (int(res.status), int(res.steps))
+        assert (row["status"], row["steps"]) == (Status(int(res.status)).label, int(res.steps))
         assert (row["final_x"], row["final_y"]) == tuple(np.asarray(res.final).tolist())
         assert row["e_rg"] == float(res.e_rg)
-    assert {r["status"] for r in rows} >= {1}  # some runs reach the goal
+    assert {r["status"] for r in rows} >= {"reached"}  # some runs reach the goal
 
     # The same rows through the CLI's `iapf run` (a config file per row).
     for row in (rows[0], rows[5]):
@@ -139,7 +139,7 @@ def test_batch_equals_single_run_and_iapf_run(tmp_path, capsys):
         path.write_text(dump_config(p))
         assert main(["run", str(path), "--json"]) == 0
         got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-        assert got["status"] == {1: "reached", 2: "trapped", 3: "collided", 4: "max_steps"}[row["status"]]
+        assert got["status"] == row["status"]
         assert got["steps"] == row["steps"] and got["final"] == [row["final_x"], row["final_y"]]
         assert got["e_rg"] == row["e_rg"]
 
@@ -158,19 +158,26 @@ def test_chunk_size_does_not_change_results_and_compiles_once():
     seen = []
     jax.monitoring.register_event_duration_secs_listener(count)
     try:
-        by5 = sw.sweep(prob, spec, options=opts, chunk=5, dtype=np.float64, progress=lambda d, t: seen.append((d, t)))
+        by5 = sw.run_sweep(
+            prob, spec, options=opts, chunk=5, dtype=np.float64, progress=lambda d, t: seen.append((d, t))
+        )
         assert seen == [(5, 12), (10, 12), (12, 12)]
         assert len(compiles) == 1  # three chunks (the last padded), one compilation
-        by5_again = sw.sweep(prob, spec, options=opts, chunk=5, dtype=np.float64)
+        by5_again = sw.run_sweep(prob, spec, options=opts, chunk=5, dtype=np.float64)
         assert len(compiles) == 1
     finally:
         jax.monitoring.unregister_event_duration_listener(count)
-    assert by5_again.equals(by5)
-    whole = sw.sweep(prob, spec, options=opts, chunk=12, dtype=np.float64)
-    assert whole.equals(by5)
-    on_obstacle = (by5.column("start_x").to_numpy() == 5) & (by5.column("start_y").to_numpy() == 5)
-    assert np.all(by5.column("status").to_numpy()[on_obstacle] == 3)
-    assert np.all(by5.column("steps").to_numpy()[on_obstacle] == 0)
+
+    def same(a, b):
+        assert a.keys() == b.keys()
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+    same(by5_again, by5)
+    same(sw.run_sweep(prob, spec, options=opts, chunk=12, dtype=np.float64), by5)
+    on_obstacle = (by5["start_x"] == 5) & (by5["start_y"] == 5)
+    assert on_obstacle.sum() == 3
+    assert np.all(by5["status"][on_obstacle] == "collided") and np.all(by5["steps"][on_obstacle] == 0)
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -196,19 +203,32 @@ def _sweep_argv(out, *extra):
     ]
 
 
-def test_cli_sweep_resume_csv_and_plots(tmp_path, capsys, monkeypatch):
-    ref = tmp_path / "ref.parquet"
-    assert main(_sweep_argv(ref)) == 0
-    out = capsys.readouterr().out
-    assert "success rate:" in out and "D_trav of reached runs" in out
-    table = pq.read_table(ref)
+@pytest.fixture(scope="module")
+def ref(tmp_path_factory):
+    """The reference sweep (E1 and E6, 12 runs, chunks of 4) through the CLI: (path, table, stdout)."""
+    path = tmp_path_factory.mktemp("ref") / "ref.parquet"
+    assert main(_sweep_argv(path)) == 0
+    return path, pq.read_table(path)
+
+
+def test_cli_sweep_writes_the_table(ref):
+    path, table = ref
     assert table.num_rows == 12
     assert table.column_names == ["config", "run", "xi", "start_y", *sw.METRICS]
     assert table.column("config").to_pylist() == ["e1"] * 6 + ["e6"] * 6
     assert table.schema.field("e_rg").type == "float"  # sweeps default to float32
-    assert not Path(str(ref) + ".parts").exists()
+    assert str(table.schema.field("status").type) == "dictionary<values=string, indices=int8, ordered=0>"
+    assert set(column(table, "status")) <= set(Status.labels())
+    assert not Path(str(path) + ".parts").exists()
 
-    # A sweep killed after two chunks leaves no table, only its finished parts.
+
+def test_cli_sweep_prints_a_summary(tmp_path, capsys):
+    assert main(_sweep_argv(tmp_path / "s.parquet")) == 0
+    out = capsys.readouterr().out
+    assert "runs: 12" in out and "success rate:" in out and "D_trav of reached runs" in out
+
+
+def test_killed_sweep_leaves_parts_and_resumes_to_the_same_table(ref, tmp_path, capsys, monkeypatch):
     real = sw.iter_chunks
 
     def killed(*a, **k):
@@ -218,43 +238,60 @@ def test_cli_sweep_resume_csv_and_plots(tmp_path, capsys, monkeypatch):
             yield item
 
     monkeypatch.setattr(sw, "iter_chunks", killed)
-    out2 = tmp_path / "out.parquet"
-    assert main(_sweep_argv(out2)) == 130
+    out = tmp_path / "out.parquet"
+    assert main(_sweep_argv(out)) == 130
     monkeypatch.setattr(sw, "iter_chunks", real)
-    parts = Path(str(out2) + ".parts")
-    assert not out2.exists() and len(list(parts.glob("chunk-*.parquet"))) == 2
+    parts = Path(str(out) + ".parts")
+    assert not out.exists() and len(list(parts.glob("chunk-*.parquet"))) == 2
     capsys.readouterr()
-    _one_line_error(capsys, _sweep_argv(out2))  # parts exist, no --resume
-    _one_line_error(capsys, _sweep_argv(out2, "--resume", "--seed", "1"))  # a different spec
-    assert main(_sweep_argv(out2, "--resume")) == 0
-    assert pq.read_table(out2).equals(table)
+    _one_line_error(capsys, _sweep_argv(out))  # parts exist, no --resume
+    _one_line_error(capsys, _sweep_argv(out, "--resume", "--seed", "1"))  # a different spec
+    assert main(_sweep_argv(out, "--resume")) == 0
+    assert pq.read_table(out).equals(ref[1])
     assert not parts.exists()
+
+
+def test_csv_table_has_the_same_rows(ref, tmp_path):
+    import pandas as pd
 
     csv = tmp_path / "out.csv"
     assert main(_sweep_argv(csv)) == 0
-    import pandas as pd
-
     df = pd.read_csv(csv)
+    table = ref[1]
     assert list(df.columns) == table.column_names and len(df) == 12
     assert df["steps"].tolist() == table.column("steps").to_pylist()
+    assert df["status"].tolist() == column(table, "status").tolist()
 
-    # Plots: a heatmap, a start map and path overlays re-run with record=True.
-    capsys.readouterr()
-    for i, argv in enumerate(
-        (
-            ["--x", "xi", "--y", "start_y", "--metric", "d_trav"],
-            ["--kind", "starts", "--x", "xi", "--config", E6],
-            ["--kind", "paths", "--config", E6, "--rows", "6,11"],
-        )
-    ):
-        png = tmp_path / f"fig{i}.png"
-        assert main(["plot", str(ref), *argv, "--out", str(png)]) == 0
-        assert png.stat().st_size > 1000
-    capsys.readouterr()
-    _one_line_error(capsys, ["plot", str(ref), "--x", "nope", "--y", "xi"])
-    _one_line_error(capsys, ["plot", str(ref), "--x", "xi", "--y", "start_y", "--metric", "bogus"])
-    _one_line_error(capsys, ["plot", str(ref), "--kind", "paths", "--config", E6, "--rows", "0"])  # an e1 row
-    _one_line_error(capsys, ["plot", str(ref), "--kind", "paths", "--config", E6, "--rows", "99"])
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--x", "xi", "--y", "start_y", "--metric", "d_trav"],
+        ["--kind", "starts", "--x", "xi", "--config", E6],
+        ["--kind", "paths", "--config", E6, "--rows", "6,11"],  # re-run with record=True
+    ],
+    ids=["heatmap", "starts", "paths"],
+)
+def test_plot_kinds(ref, tmp_path, argv):
+    png = tmp_path / "fig.png"
+    assert main(["plot", str(ref[0]), *argv, "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--x", "nope", "--y", "xi"],
+        ["--x", "xi", "--y", "start_y", "--metric", "bogus"],
+        ["--kind", "paths", "--config", E6, "--rows", "0"],  # an e1 row
+        ["--kind", "paths", "--config", E6, "--rows", "99"],
+    ],
+)
+def test_plot_bad_input_is_one_line(ref, capsys, argv):
+    _one_line_error(capsys, ["plot", str(ref[0]), *argv])
+
+
+def test_plot_missing_table_is_one_line(tmp_path, capsys):
     _one_line_error(capsys, ["plot", str(tmp_path / "missing.parquet"), "--x", "xi", "--y", "m"])
 
 

@@ -22,7 +22,7 @@ The format (``configs/paper/e1.toml`` is an example)::
 
 from __future__ import annotations
 
-import dataclasses
+import importlib.resources
 import math
 import tomllib
 from pathlib import Path
@@ -31,30 +31,12 @@ from typing import Any, Mapping
 import jax.numpy as jnp
 import numpy as np
 
-from .types import GAINS, Env, Params, make_env
+from ..paper import PAPER_TABLE3
+from ..types import GAINS, POSITIVE, Env, Params, Problem, make_env, param_bound_error
 
 
 class ConfigError(ValueError):
     """A config is unreadable or invalid; ``str(err)`` is one line naming file and key."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Problem:
-    """One validated planning problem.
-
-    Attributes:
-      name: a short name (the file's stem).
-      start: (2,) start.
-      params: :class:`Params`.
-      env: :class:`Env`.
-      max_steps: the step limit (a static setting, so kept apart from params).
-    """
-
-    name: str
-    start: Any
-    params: Params
-    env: Env
-    max_steps: int
 
 
 _ENV_REQUIRED = ("start", "goal", "obstacles")
@@ -148,19 +130,17 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     if max_steps <= 0:
         raise ConfigError(f"{src}: params.max_steps: must be > 0, got {max_steps}")
     vals = {k: _number(src, f"params.{k}", v) for k, v in p.items()}
-    for k in ("c", "tol", "r"):
-        if vals[k] <= 0:
-            raise ConfigError(f"{src}: params.{k}: must be > 0, got {vals[k]}")
-    for k in GAINS:
-        if vals[k] < 0:
-            raise ConfigError(f"{src}: params.{k}: must be >= 0, got {vals[k]}")
+    for k in POSITIVE + GAINS:
+        why = param_bound_error(k, vals[k])
+        if why:
+            raise ConfigError(f"{src}: params.{k}: {why.removeprefix(k + ' ')}")
 
     dtype = dtype or jnp.zeros(()).dtype
     params = Params(**{k: jnp.asarray(v, dtype) for k, v in vals.items()})
     env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
     check_start(start, env, src)
     name = Path(source).stem if source != "<config>" else "config"
-    return Problem(name=name, start=jnp.asarray(start, dtype), params=params, env=env, max_steps=max_steps)
+    return Problem(start=jnp.asarray(start, dtype), params=params, env=env, name=name, max_steps=max_steps)
 
 
 def load_config(path: str | Path, dtype=None) -> Problem:
@@ -204,3 +184,27 @@ def dump_config(problem: Problem) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def config_dir(name: str = "paper"):
+    """The folder of the configs shipped with the package (``configs/<name>`` in the repository).
+
+    Returns a :class:`pathlib.Path` in an installed wheel or an editable
+    install (``importlib.resources``; ``configs/`` is package data of
+    ``iapf_jax.configs``).
+    """
+    root = importlib.resources.files("iapf_jax.configs")
+    return Path(str(root.joinpath(name)))
+
+
+def load_paper_problems(config_dir=None, dtype=None) -> list[Problem]:
+    """Loads E1-E6 (``e1.toml`` ... ``e6.toml``) from ``config_dir`` (default: the shipped ``configs/paper``)."""
+    d = Path(config_dir) if config_dir else config_dir_default()
+    if not d.is_dir():
+        raise ConfigError(f"{d}: no such folder (pass a folder with e1.toml ... e6.toml)")
+    return [load_config(d / f"{name}.toml", dtype) for name in PAPER_TABLE3]
+
+
+def config_dir_default() -> Path:
+    """The shipped ``configs/paper`` folder."""
+    return config_dir("paper")

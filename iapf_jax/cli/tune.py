@@ -1,21 +1,25 @@
-"""``iapf tune CONFIG --params xi,m[,...]``: gradient-based tuning of the gains (see ``tune``)."""
+"""``iapf tune CONFIG --params xi,m[,...]``: gradient-based tuning of the gains (see :mod:`iapf_jax.tune`)."""
 
 from __future__ import annotations
 
 import json
 import math
 
-from .cli import STATUS_NAMES, UsageError, dtype_of, format_table, set_precision
-from .types import GAINS
+import jax.numpy as jnp
+import numpy as np
 
-_GAINS = GAINS
+from ..io.config import check_start, load_config
+from ..tune import DEFAULT_LEARNING_RATE, tune
+from ..types import GAINS, Status
+from .common import UsageError, add_json, add_precision, dtype_of, finite_or_none, format_table, parent
+from .common import set_precision
 
 
 def _names(text: str) -> tuple[str, ...]:
     names = tuple(s.strip() for s in text.split(",") if s.strip())
-    bad = [k for k in names if k not in _GAINS]
+    bad = [k for k in names if k not in GAINS]
     if not names or bad:
-        raise UsageError(f"--params {text!r}: expected a comma-separated list of {', '.join(_GAINS)}")
+        raise UsageError(f"--params {text!r}: expected a comma-separated list of {', '.join(GAINS)}")
     if len(set(names)) != len(names):
         raise UsageError(f"--params {text!r}: a gain is named twice")
     return names
@@ -34,24 +38,22 @@ def _start(text: str) -> tuple[float, float]:
 
 def _side(res, params, names, n_starts: int) -> dict:
     """JSON-ready summary of one side (before or after): scalars for one start, lists for many."""
-    import numpy as np
-
-    status = [STATUS_NAMES[int(s)] for s in np.asarray(res.status)]
+    status = [Status(int(s)).label for s in np.asarray(res.status)]
     d_trav = [float(d) for d in np.asarray(res.d_trav)]
-    clear = [float(c) for c in np.asarray(res.min_clearance)]
-    gains = {k: float(getattr(params, k)) for k in _GAINS}
+    clear = [finite_or_none(c) for c in np.asarray(res.min_clearance)]
+    gains = {k: float(getattr(params, k)) for k in GAINS}
     one = n_starts == 1
     return {
         "status": status[0] if one else status,
         "d_trav": d_trav[0] if one else d_trav,
-        "min_clearance": clear[0] if one else min(clear),
+        "min_clearance": clear[0] if one else finite_or_none(min(np.asarray(res.min_clearance))),
         "d_trav_mean": float(np.mean(d_trav)),
         "gains": gains,
         "tuned": list(names),
     }
 
 
-def _cmd_tune(args) -> int:
+def main(args) -> int:
     names = _names(args.params)
     if not (math.isfinite(args.clearance) and args.clearance >= 0):
         raise UsageError(f"--clearance {args.clearance}: must be a finite number >= 0")
@@ -64,11 +66,6 @@ def _cmd_tune(args) -> int:
         raise UsageError(f"--lr {args.lr}: must be > 0")
     starts = [_start(s) for s in args.start] if args.start else None
     set_precision(args.precision)
-    import jax.numpy as jnp
-
-    from .config import check_start, load_config
-    from .tune import tune
-
     dtype = dtype_of(args.precision)
     prob = load_config(args.config, dtype)
     bad = [k for k in names if float(getattr(prob.params, k)) <= 0]
@@ -119,10 +116,10 @@ def _cmd_tune(args) -> int:
                 "status": st,
                 "d_trav": side["d_trav_mean"],
                 "min_clearance": side["min_clearance"],
-                **{k: side["gains"][k] for k in _GAINS},
+                **{k: side["gains"][k] for k in GAINS},
             }
         )
-    print(format_table(rows, ["", "status", "d_trav", "min_clearance", *_GAINS]))
+    print(format_table(rows, ["", "status", "d_trav", "min_clearance", *GAINS]))
     shorter = "-" if gain is None else f"{100 * gain:.1f}%"
     print(
         f"{prob.name}: mean D_trav {shorter} shorter (grid {out.grid_size} points, "
@@ -132,11 +129,12 @@ def _cmd_tune(args) -> int:
 
 
 def add_parser(sub) -> None:
-    """Registers ``iapf tune`` on the subparsers ``sub`` of ``cli.build_parser``."""
-    p = sub.add_parser("tune", help="tune gains by gradient descent for shorter safe paths")
+    """Registers ``tune`` on the ``iapf`` subparsers ``sub``."""
+    parents = [parent(add_precision, lambda p: add_json(p, "print one JSON object with before and after"))]
+    p = sub.add_parser("tune", help="tune gains by gradient descent for shorter safe paths", parents=parents)
     p.add_argument("config", metavar="CONFIG", help="TOML config file")
     p.add_argument(
-        "--params", required=True, metavar="LIST", help=f"gains to tune, comma-separated ({','.join(_GAINS)})"
+        "--params", required=True, metavar="LIST", help=f"gains to tune, comma-separated ({','.join(GAINS)})"
     )
     p.add_argument("--clearance", type=float, default=0.25, help="least min clearance to keep (default: %(default)s)")
     p.add_argument(
@@ -153,7 +151,7 @@ def add_parser(sub) -> None:
         "--seeds", type=int, default=4, metavar="N", help="grid points that seed Adam (default: %(default)s)"
     )
     p.add_argument("--iters", type=int, default=60, metavar="N", help="Adam iterations (default: %(default)s)")
-    p.add_argument("--lr", type=float, default=0.01, help="Adam step size in log(gain) (default: %(default)s)")
-    p.add_argument("--precision", choices=["float64", "float32"], default="float64")
-    p.add_argument("--json", action="store_true", help="print one JSON object with before and after")
-    p.set_defaults(func=_cmd_tune)
+    p.add_argument(
+        "--lr", type=float, default=DEFAULT_LEARNING_RATE, help="Adam step size in log(gain) (default: %(default)s)"
+    )
+    p.set_defaults(func=main)

@@ -22,3 +22,9 @@ def atomic_path(path):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Writes ``data`` to ``path`` via a temporary file and rename (never half-written)."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)

@@ -1,0 +1,164 @@
+"""Many runs at once: the one-run :class:`~iapf_jax.planner.Stepper` over a flat batch.
+
+This is the one place where a batch axis appears; everything below it is
+written for one run and reused unchanged, so every run's result is the one
+``plan`` gives for it. Two engines, each a trade-off:
+
+* ``"pool"`` (the default): a refilled lane pool (:mod:`.pool`); with several
+  devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` on a 2-core
+  CPU) the runs are dealt out round-robin and each device runs its own pool
+  (:mod:`.shard`).
+* ``"vmap"``: ``jax.vmap(plan)``, the straightforward form: one batched
+  ``while_loop`` that spins until the slowest run ends. Kept as the reference
+  (tests check the pool against it), for ``Options.record`` and for the
+  reverse-mode loop kinds of ``Options.loop``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..loops import no_reverse_mode
+from ..planner import Rules, plan
+from ..types import Array, Engine, Env, Options, Params, Result, as_dtype, literal_values
+from .pool import auto_lanes as auto_lanes
+from .pool import auto_segment as auto_segment
+from .pool import batch_axes, pool
+from .shard import sharded_pool
+
+# Below this many runs per device the batch stays on one device (a round
+# number, not tuned).
+_MIN_RUNS_PER_DEVICE = 64
+
+
+class BatchStats(NamedTuple):
+    """Work done by the ``"pool"`` engine, to measure lane utilisation.
+
+    Attributes:
+      iterations: (D, S) int32 step evaluations of the pool per device and stage
+        (the pool narrows in stages as the last runs drain).
+      lanes: (D, S) int32 pool width per device and stage.
+
+    Executed lane-steps are ``sum(iterations * lanes)`` (use int64 on the host);
+    useful steps are ``sum(result.steps)``; see :func:`lane_utilisation`.
+    """
+
+    iterations: Array
+    lanes: Array
+
+
+def lane_utilisation(result: Result, stats: BatchStats) -> float:
+    """Useful steps (moves) over executed lane-steps, on the host, in [0, 1]."""
+    useful = np.asarray(result.steps, np.int64).sum()
+    executed = (np.asarray(stats.iterations, np.int64) * np.asarray(stats.lanes, np.int64)).sum()
+    return float(useful / executed) if executed else 1.0
+
+
+def _check(starts, params: Params, env: Env) -> int:
+    if jnp.ndim(starts) != 2 or jnp.shape(starts)[1] != 2:
+        raise ValueError(f"starts must have shape (B, 2), got {jnp.shape(starts)}")
+    b = jnp.shape(starts)[0]
+    for name, x in zip(Params._fields, params):
+        if jnp.ndim(x) not in (0, 1) or (jnp.ndim(x) == 1 and jnp.shape(x)[0] != b):
+            raise ValueError(f"params.{name} must be a scalar or have shape ({b},), got {jnp.shape(x)}")
+    if jnp.shape(env.goal) not in ((2,), (b, 2)):
+        raise ValueError(f"env.goal must have shape (2,) or ({b}, 2), got {jnp.shape(env.goal)}")
+    return b
+
+
+def plan_batch(
+    starts: Array,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: Engine = "pool",
+    lanes: int | None = None,
+    segment: int | None = None,
+    devices=None,
+    rules: Rules = Rules(),
+) -> Result:
+    """Plans B runs at once; run b's result is ``plan(starts[b], params[b], env[b], options)``.
+
+    Compiled on the first call for each (B, obstacle count, dtype, options,
+    engine settings) and reused after (no need to jit it yourself).
+
+    Args:
+      starts: (B, 2) start points.
+      params: :class:`Params` whose leaves are scalars (shared) or (B,) arrays.
+      env: :class:`Env`; ``goal`` is (2,) (shared) or (B, 2); obstacles shared.
+      options: static :class:`Options` (shared by the batch).
+      engine: ``"pool"`` (refilled lane pool, sharded over devices; the fast
+        path) or ``"vmap"`` (``jax.vmap(plan)``, the reference). With
+        ``options.record``, or a loop kind other than ``"while"``
+        (``Options.loop``, for reverse mode), it uses ``"vmap"``.
+      lanes: pool width per device (``"pool"`` only; capped at the runs per
+        device); None: chosen from the obstacle count, see :func:`auto_lanes`.
+      segment: steps between refills (``"pool"`` only); None: from
+        ``options.max_steps``, see :func:`auto_segment`.
+      devices: devices to split the batch over; None: all of ``jax.devices()``
+        when there are at least 64 runs per device, else one.
+      rules: static :class:`~iapf_jax.planner.Rules`.
+
+    Returns:
+      a :class:`Result` whose leaves have a leading batch axis B.
+    """
+    return plan_batch_stats(
+        starts, params, env, options, engine=engine, lanes=lanes, segment=segment, devices=devices, rules=rules
+    )[0]
+
+
+def plan_batch_stats(
+    starts: Array,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: Engine = "pool",
+    lanes: int | None = None,
+    segment: int | None = None,
+    devices=None,
+    rules: Rules = Rules(),
+) -> tuple[Result, BatchStats]:
+    """:func:`plan_batch`, also returning the :class:`BatchStats` of the work done.
+
+    For ``engine="vmap"`` the stats count the batched ``while_loop``'s
+    iterations (the slowest run's steps + 1) over all B lanes.
+    """
+    if engine not in literal_values(Engine):
+        raise ValueError(f"engine must be one of {'|'.join(literal_values(Engine))}, got {engine!r}")
+    b = _check(starts, params, env)
+    n_obs = jnp.shape(env.obstacles)[0]
+    lanes = auto_lanes(n_obs, options) if lanes is None else int(lanes)
+    segment = auto_segment(options.max_steps) if segment is None else int(segment)
+    if lanes < 1 or segment < 1:
+        raise ValueError("lanes and segment must be positive")
+    devs = tuple(jax.devices()) if devices is None else tuple(devices)
+    if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
+        devs = devs[:1]
+    return _plan_batch_stats(starts, params, env, options, engine, lanes, segment, devs, rules)
+
+
+@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
+def _plan_batch_stats(starts, params, env, options, engine, lanes, segment, devs, rules):
+    b = starts.shape[0]
+    starts, params, env = as_dtype(starts, params, env)  # the dtype rule of plan
+    # The pool is a while loop (forward mode only); record buffers and the
+    # reverse-mode loop kinds of ``Options.loop`` go through plain vmap(plan).
+    if engine == "vmap" or options.record or options.loop != "while" or b == 0:
+        p_axes, e_axes = batch_axes(params, env)
+        res = jax.vmap(lambda s, p, e: plan(s, p, e, options, rules), in_axes=(0, p_axes, e_axes))(starts, params, env)
+        it = (jnp.max(res.steps, initial=-1) + 1).reshape(1, 1)
+        return res, BatchStats(iterations=it, lanes=jnp.full((1, 1), b, jnp.int32))
+    if len(devs) == 1:
+        res, it, widths = pool(starts, params, env, jnp.asarray(b, jnp.int32), options, rules, lanes, segment)
+        stats = BatchStats(iterations=it[None], lanes=jnp.asarray([widths], jnp.int32))
+    else:
+        res, it, width = sharded_pool(starts, params, env, options, rules, lanes, segment, devs)
+        stats = BatchStats(iterations=it, lanes=width)
+    return no_reverse_mode(res), stats

@@ -1,0 +1,177 @@
+"""The refilled lane pool: many runs of one device on a fixed-width vmapped stepper.
+
+``lanes`` runs advance ``segment`` steps at a time (``jax.vmap`` of the one-run
+step, a fixed trip count); after each segment, lanes whose run has ended hand
+their result back and take the next pending run. A batch then costs about the
+sum of its runs' steps, not ``B x`` the slowest run, and the pool's (lanes,)
+temporaries stay in cache. Once nothing is pending the pool narrows in stages,
+so the last runs do not drain a wide pool of idle lanes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .. import potentials as pot
+from ..planner import Rules, State, make_stepper
+from ..types import Array, Env, Options, Params, Result, Status
+
+# Pool width per device (measured: docs/performance.md). With the unrolled
+# obstacle loop every temporary is a contiguous (lanes,) array and the pool is
+# flat from 512 to 4,096 lanes; 1,024 is taken. The vectorised (lanes, N) form
+# slows down several-fold above about 1,536 elements for small N (XLA:CPU's YNN
+# reduction fusions), so it takes 1536 // N lanes below 32 obstacles, and 512 lanes
+# from 32 on.
+_UNROLLED_LANES = 1024
+_POOL_ELEMENTS = 1536
+_MAX_LANES = 512
+# Steps between refills. A finished lane idles for the rest of its segment (about
+# segment / 2 steps per run) and each refill costs the pool a few lane-steps per
+# lane (the new runs' first force evaluation, the result scatter), so the best
+# segment grows like sqrt(run length); runs are at most max_steps + 1 long.
+_SEGMENT_MIN, _SEGMENT_MAX = 16, 64
+# The narrowest tail stage of the pool (see ``pool``).
+_MIN_STAGE_LANES = 16
+# Status of a lane that holds no run (any code but RUNNING: the step passes it through).
+_IDLE = Status.MAX_STEPS
+
+
+def auto_segment(max_steps: int) -> int:
+    """The default segment: the power of two nearest sqrt(5 max_steps), in [16, 64]."""
+    return int(min(_SEGMENT_MAX, max(_SEGMENT_MIN, 2 ** round(math.log2(math.sqrt(5 * max_steps))))))
+
+
+def auto_lanes(n_obstacles: int, options: Options) -> int:
+    """The default pool width per device for ``n_obstacles`` obstacles (measured; see above)."""
+    if pot.unrolls(n_obstacles, options.obstacle_loop):
+        return _UNROLLED_LANES
+    if n_obstacles >= 32:
+        return _MAX_LANES
+    return max(1, min(_MAX_LANES, _POOL_ELEMENTS // max(n_obstacles, 1)))
+
+
+def stage_widths(w: int) -> tuple[int, ...]:
+    """Pool widths of the successive stages: ``w``, then a quarter each time, down to 16 lanes."""
+    widths = [w]
+    while widths[-1] // 4 >= _MIN_STAGE_LANES:
+        widths.append(widths[-1] // 4)
+    return tuple(widths)
+
+
+def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
+    """``vmap`` in_axes of ``params`` ((B,) leaves: 0, scalars: None) and ``env`` (a (B, 2) goal: 0).
+
+    Returns a :class:`Params` and an :class:`Env` whose leaves are axes (0 or None).
+    """
+    p_axes = Params._make(0 if jnp.ndim(x) == 1 else None for x in params)
+    e_axes = Env._make([0 if jnp.ndim(env.goal) == 2 else None, None, None, None])
+    return p_axes, e_axes
+
+
+class _Pool(NamedTuple):
+    lane: Array  # (W,) int32 run held by each lane; n (one past the last) when idle
+    state: State  # with a leading (W,) axis
+    next_run: Array  # () int32 first run not yet handed to a lane
+    out: Result  # leaves (n, ...): the results written so far
+    iterations: Array  # () int32 pool step evaluations so far in the current stage
+
+
+def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rules, lanes: int, segment: int):
+    """Runs ``n_valid`` of the ``n`` rows of ``starts`` (n, 2) on one refilled lane pool.
+
+    Returns:
+      (Result with leaves (n, ...), iterations (S,) int32 per stage, the S stage
+      widths (Python ints)).
+    """
+    n, dtype = starts.shape[0], starts.dtype
+    w = min(lanes, n)
+    p_axes, e_axes = batch_axes(params, env)
+
+    def lane_inputs(lane):
+        row = jnp.minimum(lane, n - 1)
+        p = Params(*(x[row] if ax == 0 else x for x, ax in zip(params, p_axes)))
+        return p, (env.goal[row] if e_axes.goal == 0 else env.goal), starts[row]
+
+    def stepper(p, goal):
+        # built per lane: the run constants (eqs 20-21) are hoisted out of the step loop
+        return make_stepper(p, env._replace(goal=goal), options, rules)
+
+    def fresh(lane, live):
+        p, goal, start = lane_inputs(lane)
+        st = jax.vmap(lambda s, p, g: stepper(p, g).init(s), in_axes=(0, p_axes, e_axes.goal))(start, p, goal)
+        return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
+
+    def run_segment(p, goal, st):
+        step = stepper(p, goal).step
+        # a fixed trip count, not a per-lane condition: under vmap a batched
+        # while condition would add a select on every state leaf at every step
+        return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st)
+
+    def finish(p, goal, st):
+        return stepper(p, goal).finish(st)
+
+    def body(pl: _Pool, refill: bool = True) -> _Pool:
+        p, goal, _ = lane_inputs(pl.lane)
+        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pl.state)
+        done = st.status != Status.RUNNING
+        res = jax.vmap(finish, in_axes=(p_axes, e_axes.goal, 0))(p, goal, st)
+        dest = jnp.where(done & (pl.lane < n), pl.lane, n)
+        out = Result._make(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pl.out, res))
+        if not refill:  # tail stages: nothing is pending; a finished lane goes idle
+            lane = jnp.where(done, n, pl.lane)
+            return pl._replace(lane=lane, state=st, out=out, iterations=pl.iterations + segment)
+        new = pl.next_run + jnp.cumsum(done, dtype=jnp.int32) - 1
+        take = done & (new < n_valid)
+        lane = jnp.where(done, jnp.where(take, new, n), pl.lane)
+        new_st = fresh(lane, take)
+        st = jax.tree.map(lambda a, f: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
+        return _Pool(
+            lane=lane,
+            state=st,
+            next_run=pl.next_run + jnp.sum(take, dtype=jnp.int32),
+            out=out,
+            iterations=pl.iterations + segment,
+        )
+
+    lane0 = jnp.arange(w, dtype=jnp.int32)
+    live0 = lane0 < n_valid
+    lane0 = jnp.where(live0, lane0, n)
+    out0 = Result(
+        status=jnp.full((n,), _IDLE, jnp.int32),
+        steps=jnp.zeros((n,), jnp.int32),
+        e_rg=jnp.zeros((n,), dtype),
+        d_trav=jnp.zeros((n,), dtype),
+        min_clearance=jnp.zeros((n,), dtype),
+        final=jnp.zeros((n, 2), dtype),
+    )
+    pl = _Pool(
+        lane=lane0,
+        state=fresh(lane0, live0),
+        next_run=jnp.minimum(jnp.asarray(w, jnp.int32), n_valid),
+        out=out0,
+        iterations=jnp.zeros((), jnp.int32),
+    )
+    # The tail: once no run is pending and the live lanes fit a pool a quarter as
+    # wide, they are moved to one (stable order). The last stage runs until every
+    # lane is idle.
+    widths = stage_widths(w)
+    iterations = []
+    for k, width in enumerate(widths):
+        if k:
+            order = jnp.argsort(pl.lane >= n, stable=True)[:width]
+            pl = pl._replace(lane=pl.lane[order], state=jax.tree.map(lambda a, o=order: a[o], pl.state))
+        nxt = widths[k + 1] if k + 1 < len(widths) else 0
+
+        def cond(p, nxt=nxt):
+            live = p.lane < n
+            return jnp.any(live) & ((p.next_run < n_valid) | (jnp.sum(live) > nxt))
+
+        stage_body = functools.partial(body, refill=k == 0)  # later stages start when nothing is pending
+        pl = jax.lax.while_loop(cond, stage_body, pl._replace(iterations=jnp.zeros((), jnp.int32)))
+        iterations.append(pl.iterations)
+    return pl.out, jnp.stack(iterations), widths

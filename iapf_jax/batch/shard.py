@@ -1,0 +1,61 @@
+"""Several devices: runs dealt out round-robin, one lane pool per device (``jax.shard_map``, no communication)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
+
+from ..planner import Rules
+from ..types import Array, Env, Options, Params, Result
+from .pool import pool
+
+
+def deal(x: Array | float, d: int, n_loc: int) -> Array:
+    """(B, ...) -> (d, n_loc, ...): run b goes to device b % d (row b // d), zero-padded."""
+    x = jnp.asarray(x)
+    pad = d * n_loc - x.shape[0]
+    x = jnp.concatenate([x, jnp.zeros((pad,) + x.shape[1:], x.dtype)]) if pad else x
+    return jnp.swapaxes(x.reshape((n_loc, d) + x.shape[1:]), 0, 1)
+
+
+def undeal(x: Array, b: int) -> Array:
+    """Inverse of :func:`deal`: (d, n_loc, ...) -> (B, ...)."""
+    return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])[:b]
+
+
+def sharded_pool(starts, params: Params, env: Env, options: Options, rules: Rules, lanes: int, segment: int, devs):
+    """:func:`pool` on each of the devices ``devs``; returns (Result (B, ...), iterations (D, S), widths (D, S))."""
+    d, b = len(devs), starts.shape[0]
+    n_loc = -(-b // d)
+    mesh = Mesh(np.array(devs), ("runs",))
+    p_b = Params(*(jnp.ndim(x) == 1 for x in params))
+    g_b = jnp.ndim(env.goal) == 2
+    dealt_p = Params(*(deal(x, d, n_loc) if bx else x for x, bx in zip(params, p_b)))
+    goal = deal(env.goal, d, n_loc) if g_b else env.goal
+    n_valid = jnp.asarray([len(range(i, b, d)) for i in range(d)], jnp.int32)
+
+    def spec(batched):
+        return P("runs") if batched else P()
+
+    def local(starts, params, goal, n_valid):
+        def sq(x, bx):
+            return x[0] if bx else x
+
+        params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
+        e = env._replace(goal=sq(goal, g_b))
+        res, it, widths = pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment)
+        return jax.tree.map(lambda x: x[None], res), it[None], jnp.asarray([widths], jnp.int32)
+
+    res_spec = Result._make([P("runs")] * 6 + [None, None])
+    fn = jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), spec(g_b), P("runs")),
+        out_specs=(res_spec, P("runs"), P("runs")),
+        check_vma=False,  # no collectives: each device runs its own pool
+    )
+    res, it, width = fn(deal(starts, d, n_loc), dealt_p, goal, n_valid)
+    return jax.tree.map(lambda x: undeal(x, b), res), it, width

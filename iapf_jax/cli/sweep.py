@@ -1,0 +1,167 @@
+"""``iapf sweep``: a batched parameter sweep to a results table, resumable (see :mod:`iapf_jax.io.store`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import sweep as sw
+from ..io.config import load_config
+from ..io.store import SweepStore, config_digest
+from ..io.tables import FORMATS, TableError, column, format_for
+from ..types import Options, Status
+from .common import UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
+
+
+def add_parser(sub) -> None:
+    """Registers ``sweep`` on the ``iapf`` subparsers ``sub``."""
+    parents = [parent(add_method, lambda p: add_precision(p, "float32"))]
+    p = sub.add_parser("sweep", help="run a batched parameter sweep to a parquet/CSV table", parents=parents)
+    p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s); each is swept")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="NAME=START:STOP:NUM|v1,v2,...",
+        help="a grid axis (repeatable; axes are crossed)",
+    )
+    p.add_argument(
+        "--random",
+        dest="randoms",
+        action="append",
+        default=[],
+        metavar="NAME=LO:HI",
+        help="a uniformly sampled axis (repeatable; drawn jointly --samples times)",
+    )
+    p.add_argument("--samples", type=int, default=0, metavar="N", help="number of random draws")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the random draws (default 0)")
+    p.add_argument("--chunk", type=int, default=4096, metavar="N", help="runs per compiled batch (default 4096)")
+    p.add_argument("--max-steps", type=int, default=None, metavar="N", help="step limit (default: each config's)")
+    p.add_argument("--out", required=True, metavar="PATH", help="the results table")
+    p.add_argument("--format", choices=list(FORMATS), default=None, help="default: from the suffix of --out")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from PATH.parts/")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=main)
+
+
+class Progress:
+    """A plain-text progress bar on a stream: runs done, runs/s, time left."""
+
+    def __init__(self, total: int, done: int, stream, enabled: bool):
+        self.total, self.first, self.stream, self.enabled = total, done, stream, enabled
+        self.t0 = self.last = time.perf_counter()
+        self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
+
+    def __call__(self, done: int, final: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not final and now - self.last < (0.2 if self.tty else 5.0):
+            return
+        self.last = now
+        rate = (done - self.first) / max(now - self.t0, 1e-9)
+        left = (self.total - done) / rate if rate > 0 else float("nan")
+        frac = done / self.total if self.total else 1.0
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        line = f"[{bar}] {100 * frac:5.1f}% {done}/{self.total} runs  {rate:,.0f} runs/s  left {_hms(left)}"
+        end = "\n" if final or not self.tty else ""
+        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
+
+
+def _hms(sec: float) -> str:
+    if not math.isfinite(sec):
+        return "?"
+    sec = round(sec)
+    return f"{sec // 3600}:{sec // 60 % 60:02d}:{sec % 60:02d}"
+
+
+def _spec(args) -> sw.SweepSpec:
+    return sw.SweepSpec(
+        axes=tuple(sw.parse_set(s) for s in args.sets),
+        random=tuple(sw.parse_random(s) for s in args.randoms),
+        samples=args.samples,
+        seed=args.seed,
+    )
+
+
+def _names(paths: list[str], problems) -> list[str]:
+    names = [p.name for p in problems]
+    return names if len(set(names)) == len(names) else [str(p) for p in paths]
+
+
+def summary(status: np.ndarray, d_trav: np.ndarray) -> str:
+    """The text of :func:`iapf_jax.sweep.summarize`: counts per status, success rate, D_trav statistics."""
+    s = sw.summarize(status, d_trav)
+    n = s["runs"]
+    lines = [f"runs: {n}"]
+    for label, k in s["counts"].items():
+        if k or label != Status.RUNNING.label:
+            lines.append(f"  {label:>9}: {k:>10}  ({100 * k / max(n, 1):.2f}%)")
+    lines.append(f"success rate: {100 * s['success_rate']:.2f}%")
+    d = s["d_trav"]
+    if d:
+        lines.append(
+            f"D_trav of reached runs: mean {d['mean']:.4f}  std {d['std']:.4f}  min {d['min']:.4f}  "
+            f"median {d['median']:.4f}  max {d['max']:.4f}"
+        )
+    else:
+        lines.append("D_trav of reached runs: (none reached)")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    set_precision(args.precision)
+    out = Path(args.out)
+    try:
+        fmt = format_for(out, args.format).name
+    except TableError as err:
+        raise UsageError(f"--out: {err}") from None
+    check_output_path(out, "--out")
+    if args.chunk < 1:
+        raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
+    spec = _spec(args)
+    chunk = min(args.chunk, max(spec.runs, 1))  # a chunk larger than one problem's runs would only run padding
+    dtype = dtype_of(args.precision)
+    loaded = [load_config(p, dtype) for p in args.configs]
+    names = _names(args.configs, loaded)
+    problems = [dataclasses.replace(p, name=n) for p, n in zip(loaded, names)]
+    options = [
+        Options(method=args.method, aux=not args.no_aux, max_steps=args.max_steps or p.max_steps) for p in problems
+    ]
+    store = SweepStore(
+        out,
+        {
+            "spec": spec.to_json(),
+            "configs": [
+                {"path": str(path), "name": n, "sha256": config_digest(path)} for path, n in zip(args.configs, names)
+            ],
+            "precision": args.precision,
+            "chunk": chunk,
+            "options": [dataclasses.asdict(o) for o in options],
+            "runs": spec.runs * len(problems),
+        },
+    )
+    store.open(args.resume)
+    all_chunks = sw.chunks(spec, len(problems), chunk)
+    total = store.manifest["runs"]
+    done = store.runs_done(all_chunks)
+    if done:
+        print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
+    bar = Progress(total, done, sys.stderr, not args.no_progress)
+    for ch, cols in sw.iter_chunks(problems, spec, options=options, chunk=chunk, dtype=np.dtype(dtype), skip=store.has):
+        store.write(ch, cols)
+        done += ch.hi - ch.lo
+        bar(done)
+    bar(done, final=True)
+    table = store.finish(all_chunks, fmt)
+    print(f"wrote {out} ({table.num_rows} rows, {fmt})", file=sys.stderr)
+    print(summary(column(table, "status"), column(table, "d_trav")))
+    return 0

@@ -1,0 +1,161 @@
+"""Result tables on disk: a registry of formats (Parquet, CSV), NumPy columns <-> Arrow tables.
+
+A sweep's columns (:func:`iapf_jax.sweep.run_sweep`) become an Arrow table with
+``config`` as strings and ``status`` dictionary-encoded over
+:meth:`Status.labels`; Parquet files also keep the sweep's metadata (what
+produced them), CSV files cannot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from ..types import Status
+from .atomic import atomic_path
+
+# The Parquet schema-metadata key under which a sweep stores its manifest.
+META_KEY = b"iapf_sweep"
+STATUS_TYPE = pa.dictionary(pa.int8(), pa.string())
+
+
+class TableError(ValueError):
+    """A table that cannot be named, read or written; ``str(err)`` is one line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TableFormat:
+    """One file format of result tables.
+
+    Attributes:
+      name: the format's name (``iapf sweep --format NAME``).
+      suffixes: file name suffixes that select it (lowercase, with the dot).
+      write: ``write(table, path)``.
+      read: ``read(path) -> table``.
+      metadata: whether the format keeps a table's schema metadata.
+    """
+
+    name: str
+    suffixes: tuple[str, ...]
+    write: Callable[[pa.Table, Path], None]
+    read: Callable[[Path], pa.Table]
+    metadata: bool
+
+
+FORMATS: dict[str, TableFormat] = {}
+
+
+def register_format(fmt: TableFormat) -> TableFormat:
+    """Adds ``fmt`` to :data:`FORMATS`."""
+    FORMATS[fmt.name] = fmt
+    return fmt
+
+
+register_format(TableFormat("parquet", (".parquet", ".pq"), lambda t, p: pq.write_table(t, p), pq.read_table, True))
+register_format(TableFormat("csv", (".csv",), lambda t, p: pacsv.write_csv(t, p), pacsv.read_csv, False))
+
+
+def format_for(path, name: str | None = None) -> TableFormat:
+    """The format of ``path``: ``name`` if given (it must agree with a known suffix), else by suffix."""
+    suffix = Path(path).suffix.lower()
+    by_suffix = next((f for f in FORMATS.values() if suffix in f.suffixes), None)
+    if name is not None:
+        if name not in FORMATS:
+            raise TableError(f"unknown table format {name!r} (formats: {', '.join(FORMATS)})")
+        if by_suffix is not None and by_suffix.name != name:
+            raise TableError(f"format {name} does not match {path} (a {by_suffix.name} name)")
+        return FORMATS[name]
+    if by_suffix is None:
+        known = ", ".join(s for f in FORMATS.values() for s in f.suffixes)
+        raise TableError(f"{path}: name it with one of {known}, or give the format")
+    return by_suffix
+
+
+def status_array(status) -> pa.DictionaryArray:
+    """(R,) status labels or codes -> a dictionary array over every :class:`Status` label."""
+    labels = pa.array(Status.labels())
+    status = np.asarray(status)
+    if status.dtype.kind in "iu":
+        codes = status.astype(np.int8)
+    else:
+        codes = pc.index_in(pa.array(status.astype(str)), value_set=labels).to_numpy(zero_copy_only=False)
+        if np.any(np.isnan(codes.astype(float))):
+            raise TableError(f"unknown status in {sorted(set(status.tolist()) - set(Status.labels()))}")
+        codes = codes.astype(np.int8)
+    return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), labels)
+
+
+def columns_to_table(cols: dict[str, np.ndarray]) -> pa.Table:
+    """An Arrow table of a sweep's columns (``config`` as strings, ``status`` dictionary-encoded)."""
+    arrays = {}
+    for k, v in cols.items():
+        if k == "status":
+            arrays[k] = status_array(v)
+        elif k == "config":
+            arrays[k] = pa.array(np.asarray(v).tolist(), pa.string())
+        else:
+            arrays[k] = pa.array(v)
+    return pa.table(arrays)
+
+
+def write_table(table: pa.Table | dict, path, fmt: str | None = None, metadata: dict | None = None) -> Path:
+    """Writes ``table`` (or NumPy columns) to ``path`` atomically; ``metadata`` kept where the format can.
+
+    Returns:
+      ``path`` as a :class:`pathlib.Path`.
+    """
+    if isinstance(table, dict):
+        table = columns_to_table(table)
+    f = format_for(path, fmt)
+    if metadata is not None and f.metadata:
+        meta = dict(table.schema.metadata or {})
+        meta[META_KEY] = json.dumps(metadata).encode()
+        table = table.replace_schema_metadata(meta)
+    with atomic_path(path) as tmp:
+        f.write(table, tmp)
+    return Path(path)
+
+
+def read_table(path) -> tuple[pa.Table, dict | None]:
+    """Reads a results table (format by suffix; Parquet if unknown); returns (table, metadata or None).
+
+    Raises:
+      TableError: no such file, unreadable, or malformed metadata.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise TableError(f"{path}: no such results file")
+    suffix = path.suffix.lower()
+    f = next((f for f in FORMATS.values() if suffix in f.suffixes), FORMATS["parquet"])
+    try:
+        table = f.read(path)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}") from None
+    raw = (table.schema.metadata or {}).get(META_KEY)
+    if raw is None:
+        return table, None
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata") from None
+    if not isinstance(meta, dict):
+        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata")
+    return table, meta
+
+
+def column(table: pa.Table, name: str) -> np.ndarray:
+    """One column as a NumPy array (dictionary and string columns as str arrays)."""
+    col = table.column(name)
+    if pa.types.is_dictionary(col.type):
+        col = pc.cast(col, pa.string())
+    if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+        return np.asarray(col.to_pylist(), dtype=str)
+    return col.to_numpy()
