@@ -1,7 +1,7 @@
 """The implementations a user would pick instead of iapf_jax, doing the same work.
 
-All three run the algorithm of ``iapf_jax.planner`` (the reading of
-/work/shared/paper/ERRATA.md that reproduces Table III) with the same stop
+All three run the algorithm of ``iapf_jax.planner`` (the reading of the paper
+in docs/reading.md, the one that reproduces Table III) with the same stop
 rules, in this order at each visited point: REACHED (|q - q_g| < tol),
 COLLIDED (clearance <= 0), TRAPPED (every ``trap_window`` moves, net
 displacement below ``trap_ratio * trap_window * c``), MAX_STEPS; otherwise one

@@ -175,7 +175,8 @@ def path_metrics(
     disc = wd * wd - dd * (ww - params.tol**2)
     reached = (st.status == Status.REACHED) & (st.steps > 0)
     ok = reached & (dd > 0) & (disc >= 0)
-    frac = (-wd - jnp.sqrt(jnp.where(ok, disc, 1.0))) / jnp.where(ok, dd, 1.0)
+    root = pot.safe_mask(ok, jnp.sqrt, disc)
+    frac = pot.safe_mask(ok, lambda d: (-wd - root) / d, dd, fill=1.0)
     frac = jnp.where(ok, jnp.clip(frac, 0.0, 1.0), 1.0)
     arrival = jnp.where(
         reached,
@@ -184,7 +185,7 @@ def path_metrics(
     )
     # d_miss: the goal's distance to the line of the last move (reached), else soft min
     cross = seg[0] * w[1] - seg[1] * w[0]
-    line_dist = jnp.abs(cross) / jnp.where(ok, seg_len, 1.0)
+    line_dist = pot.safe_mask(ok, lambda d: jnp.abs(cross) / d, seg_len)
     margin = params.tol - jnp.where(ok, line_dist, acc.soft_goal)
     return Metrics(
         arrival_length=arrival,

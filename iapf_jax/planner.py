@@ -41,7 +41,7 @@ def unit_heading(fx: Array, fy: Array) -> tuple[Array, Array]:
     """
     sq = fx * fx + fy * fy
     ok = sq > 0
-    inv = jnp.where(ok, jax.lax.rsqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    inv = pot.safe_mask(ok, jax.lax.rsqrt, sq)
     return jnp.where(ok, fx * inv, 1.0), fy * inv
 
 

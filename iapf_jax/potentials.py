@@ -32,10 +32,19 @@ _MIN_DIST = 1e-6
 UNROLL_MAX = 32
 
 
+def safe_mask(mask: Array, fn: Callable[[Array], Array], x: Array, placeholder=1.0, fill=0.0) -> Array:
+    """``fn(x)`` where ``mask``, else ``fill``; ``fn`` only ever sees ``placeholder`` outside the mask.
+
+    jax-md's safe_mask: masking the *input*, not only the output, keeps a
+    discarded branch from putting NaN or inf into the gradient (``where`` would
+    multiply it by 0, and 0 * inf is NaN).
+    """
+    return jnp.where(mask, fn(jnp.where(mask, x, placeholder)), fill)
+
+
 def safe_sqrt(sq: Array) -> Array:
-    """sqrt of a squared norm ``sq`` >= 0, with a gradient of 0 (not NaN) at 0 (masked input)."""
-    ok = sq > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
+    """sqrt of a squared norm ``sq`` >= 0, with a gradient of 0 (not NaN) at 0."""
+    return safe_mask(sq > 0, jnp.sqrt, sq)
 
 
 def safe_norm(x: Array, axis: int = -1) -> Array:

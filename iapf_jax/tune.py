@@ -18,7 +18,7 @@ stages:
    result is the feasible point (all runs reached, min clearance >=
    ``clearance``) with the smallest mean D_trav, never a surrogate value.
 
-Nothing here prints or reads files; ``iapf tune`` (``tune_cli``) does.
+Nothing here prints or reads files; ``iapf tune`` (``iapf_jax.cli.tune``) does.
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from iapf_jax import Options, Status, load_config, plan
+from iapf_jax import Options, Status, load_config, plan, plan_batch
 from iapf_jax import GAINS
 from iapf_jax.metrics import Smoothing, metric_grad, path_metrics
 from iapf_jax.loops import checkpoint_block
@@ -68,6 +68,31 @@ def jac_fn():
 def test_options_loop_is_validated():
     with pytest.raises(ValueError, match="loop"):
         Options(loop="fori")
+
+
+def test_reverse_mode_through_the_while_loop_names_the_option_to_change():
+    prob = load_config(CONFIGS / "e1.toml")
+    opts = Options(max_steps=300)
+
+    def d_trav_of(xi, engine=None):
+        params = prob.params._replace(xi=xi)
+        if engine is None:
+            return plan(prob.start, params, prob.env, opts).e_rg
+        return plan_batch(prob.start[None], params, prob.env, opts, engine=engine).e_rg[0]
+
+    xi = jnp.asarray(0.15)
+    for engine in (None, "pool"):
+        with pytest.raises(ValueError, match=r"Options\(loop='checkpointed'\)"):
+            jax.grad(d_trav_of)(xi, engine)
+        # forward mode through the same loop works and agrees with the checkpointed reverse mode
+        fwd = jax.jacfwd(d_trav_of)(xi, engine)
+        assert np.isfinite(fwd)
+    rev = jax.grad(
+        lambda x: (
+            plan(prob.start, prob.params._replace(xi=x), prob.env, Options(max_steps=300, loop="checkpointed")).e_rg
+        )
+    )(xi)
+    np.testing.assert_allclose(rev, jax.jacfwd(d_trav_of)(xi), rtol=1e-10)
 
 
 def test_loop_kinds_give_the_same_run():
