@@ -10,55 +10,132 @@ Layers (imports go one way): the numerical core (``types``, ``potentials``,
 -> ``io`` and ``plotting`` -> ``cli``.
 """
 
-from .batch import BatchStats as BatchStats
-from .batch import lane_utilisation as lane_utilisation
-from .batch import plan_batch as plan_batch
-from .batch import plan_batch_stats as plan_batch_stats
-from .io.config import ConfigError as ConfigError
-from .io.config import dump_config as dump_config
-from .io.config import load_config as load_config
-from .io.config import load_paper_problems as load_paper_problems
-from .io.config import problem_from_dict as problem_from_dict
-from .io.tables import read_table as read_table
-from .io.tables import write_table as write_table
-from .loops import checkpoint_block as checkpoint_block
-from .metrics import Metrics as Metrics
-from .metrics import Smoothing as Smoothing
-from .metrics import metric_grad as metric_grad
-from .metrics import path_metrics as path_metrics
-from .planner import Rules as Rules
-from .planner import State as State
-from .planner import Stepper as Stepper
-from .planner import force_terms as force_terms
-from .planner import heading as heading
-from .planner import make_stepper as make_stepper
-from .planner import plan as plan
-from .planner import stop_status as stop_status
-from .potentials import Method as Method
-from .potentials import adaptive_gains as adaptive_gains
-from .potentials import attractive_potential as attractive_potential
-from .potentials import iapf_potential as iapf_potential
-from .potentials import iapf_repulsive_force_eq22 as iapf_repulsive_force_eq22
-from .potentials import iapf_repulsive_potential as iapf_repulsive_potential
-from .potentials import potential as potential
-from .potentials import register_method as register_method
-from .potentials import tapf_potential as tapf_potential
-from .potentials import tapf_repulsive_potential as tapf_repulsive_potential
-from .sweep import Grid as Grid
-from .sweep import Random as Random
-from .sweep import SweepError as SweepError
-from .sweep import SweepSpec as SweepSpec
-from .sweep import parse_random as parse_random
-from .sweep import parse_set as parse_set
-from .sweep import run_sweep as run_sweep
-from .tune import TuneResult as TuneResult
-from .types import GAINS as GAINS
-from .types import Env as Env
-from .types import Options as Options
-from .types import Params as Params
-from .types import Problem as Problem
-from .types import Result as Result
-from .types import Status as Status
-from .types import make_env as make_env
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.2.0"
+
+# The public names and the module of each. They load on first use (PEP 562), so
+# `import iapf_jax` is cheap and the `iapf` command can set up its signal
+# handling before JAX loads.
+_EXPORTS = {
+    "BatchStats": ".batch",
+    "lane_utilisation": ".batch",
+    "plan_batch": ".batch",
+    "plan_batch_stats": ".batch",
+    "ConfigError": ".io.config",
+    "dump_config": ".io.config",
+    "load_config": ".io.config",
+    "load_paper_problems": ".io.config",
+    "problem_from_dict": ".io.config",
+    "read_table": ".io.tables",
+    "write_table": ".io.tables",
+    "checkpoint_block": ".loops",
+    "Metrics": ".metrics",
+    "Smoothing": ".metrics",
+    "metric_grad": ".metrics",
+    "path_metrics": ".metrics",
+    "Rules": ".planner",
+    "State": ".planner",
+    "Stepper": ".planner",
+    "force_terms": ".planner",
+    "heading": ".planner",
+    "make_stepper": ".planner",
+    "plan": ".planner",
+    "plan_path": ".planner",
+    "stop_status": ".planner",
+    "Method": ".potentials",
+    "adaptive_gains": ".potentials",
+    "attractive_potential": ".potentials",
+    "iapf_potential": ".potentials",
+    "iapf_repulsive_force_eq22": ".potentials",
+    "iapf_repulsive_potential": ".potentials",
+    "potential": ".potentials",
+    "register_method": ".potentials",
+    "tapf_potential": ".potentials",
+    "tapf_repulsive_potential": ".potentials",
+    "Grid": ".sweep",
+    "Random": ".sweep",
+    "SweepError": ".sweep",
+    "SweepSpec": ".sweep",
+    "parse_random": ".sweep",
+    "parse_set": ".sweep",
+    "run_sweep": ".sweep",
+    "TuneResult": ".tune",
+    "GAINS": ".types",
+    "Env": ".types",
+    "Options": ".types",
+    "Params": ".types",
+    "Problem": ".types",
+    "Result": ".types",
+    "Status": ".types",
+    "make_env": ".types",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'iapf_jax' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:
+    from .batch import BatchStats as BatchStats
+    from .batch import lane_utilisation as lane_utilisation
+    from .batch import plan_batch as plan_batch
+    from .batch import plan_batch_stats as plan_batch_stats
+    from .io.config import ConfigError as ConfigError
+    from .io.config import dump_config as dump_config
+    from .io.config import load_config as load_config
+    from .io.config import load_paper_problems as load_paper_problems
+    from .io.config import problem_from_dict as problem_from_dict
+    from .io.tables import read_table as read_table
+    from .io.tables import write_table as write_table
+    from .loops import checkpoint_block as checkpoint_block
+    from .metrics import Metrics as Metrics
+    from .metrics import Smoothing as Smoothing
+    from .metrics import metric_grad as metric_grad
+    from .metrics import path_metrics as path_metrics
+    from .planner import Rules as Rules
+    from .planner import State as State
+    from .planner import Stepper as Stepper
+    from .planner import force_terms as force_terms
+    from .planner import heading as heading
+    from .planner import make_stepper as make_stepper
+    from .planner import plan as plan
+    from .planner import plan_path as plan_path
+    from .planner import stop_status as stop_status
+    from .potentials import Method as Method
+    from .potentials import adaptive_gains as adaptive_gains
+    from .potentials import attractive_potential as attractive_potential
+    from .potentials import iapf_potential as iapf_potential
+    from .potentials import iapf_repulsive_force_eq22 as iapf_repulsive_force_eq22
+    from .potentials import iapf_repulsive_potential as iapf_repulsive_potential
+    from .potentials import potential as potential
+    from .potentials import register_method as register_method
+    from .potentials import tapf_potential as tapf_potential
+    from .potentials import tapf_repulsive_potential as tapf_repulsive_potential
+    from .sweep import Grid as Grid
+    from .sweep import Random as Random
+    from .sweep import SweepError as SweepError
+    from .sweep import SweepSpec as SweepSpec
+    from .sweep import parse_random as parse_random
+    from .sweep import parse_set as parse_set
+    from .sweep import run_sweep as run_sweep
+    from .tune import TuneResult as TuneResult
+    from .types import GAINS as GAINS
+    from .types import Env as Env
+    from .types import Options as Options
+    from .types import Params as Params
+    from .types import Problem as Problem
+    from .types import Result as Result
+    from .types import Status as Status
+    from .types import make_env as make_env

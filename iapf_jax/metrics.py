@@ -49,7 +49,7 @@ import jax.numpy as jnp
 
 from . import potentials as pot
 from .loops import run_loop
-from .planner import is_running, make_stepper
+from .planner import check_inputs, is_running, make_stepper
 from .types import Array, Env, Options, Params, Status, as_dtype, literal_values
 
 # The fields of Metrics that have a useful derivative.
@@ -140,6 +140,7 @@ def path_metrics(
       :class:`Metrics` of () arrays.
     """
     options = dataclasses.replace(options, record=False)
+    check_inputs(start, params, env)
     start, params, env = as_dtype(start, params, env)
     tau_c, tau_g, tau_r = (jnp.asarray(t, start.dtype) for t in smoothing)
     has_obstacles = env.obstacles.shape[0] > 0

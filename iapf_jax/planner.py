@@ -12,6 +12,7 @@ rules are :func:`stop_status`.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Callable, NamedTuple
 
@@ -20,7 +21,7 @@ import jax.numpy as jnp
 
 from . import potentials as pot
 from .loops import run_loop
-from .types import Array, Env, Options, Params, Result, Status, as_dtype
+from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_env, check_params
 
 # (F_x, F_y, F_rep,x, F_rep,y, params) -> v, the auxiliary force added to F_y (eq 19)
 AuxRule = Callable[[Array, Array, Array, Array, Params], Array]
@@ -64,14 +65,22 @@ def heading(fx: Array, fy: Array) -> Array:
 
 
 def stop_status(
-    steps: Array, dgoal: Array, clearance: Array, trapped: Array, params: Params, options: Options
+    steps: Array,
+    dgoal: Array,
+    clearance: Array,
+    trapped: Array,
+    finite: Array,
+    params: Params,
+    options: Options,
 ) -> Array:
     """The stop rules, in one place: the int32 :class:`Status` at a visited point (RUNNING: move on).
 
-    The first rule that holds decides: REACHED (goal distance ``dgoal`` < tol),
-    COLLIDED (``clearance`` <= 0), TRAPPED (``trapped``, the window test), MAX_STEPS
-    (``steps`` >= ``options.max_steps``). Written as nested ``where`` (elementwise,
-    unlike ``jnp.select``'s argmax, so it fuses with the rest of the step).
+    The first rule that holds decides: INVALID (not ``finite``: the position or
+    the force is NaN or inf; the masked distances would read 0 and fake an
+    arrival), REACHED (goal distance ``dgoal`` < tol), COLLIDED (``clearance``
+    <= 0), TRAPPED (``trapped``, the window test), MAX_STEPS (``steps`` >=
+    ``options.max_steps``). Written as nested ``where`` (elementwise, unlike
+    ``jnp.select``'s argmax, so it fuses with the rest of the step).
     """
     status = jnp.int32(Status.RUNNING)
     for cond, code in (
@@ -79,6 +88,7 @@ def stop_status(
         (trapped, Status.TRAPPED),
         (clearance <= 0, Status.COLLIDED),
         (dgoal < params.tol, Status.REACHED),
+        (~finite, Status.INVALID),
     ):
         status = jnp.where(cond, jnp.int32(code), status)
     return status
@@ -208,7 +218,8 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         dgoal = pot.norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
         trapped = check_trap & (pot.norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
-        status = jnp.where(running, stop_status(st.steps, dgoal, clear, trapped, params, options), st.status)
+        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx) & jnp.isfinite(fynew)
+        status = jnp.where(running, stop_status(st.steps, dgoal, clear, trapped, finite, params, options), st.status)
         move = status == Status.RUNNING
         hx, hy = rules.heading(fx, fynew)
         x_new = jnp.where(move, x + params.c * hx, x)
@@ -230,7 +241,7 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             min_clear=jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear),
             # the run ends at the q of the step that decides the status, so E_rg is
             # that step's dgoal: the same arithmetic in a batched and a single run
-            e_rg=jnp.where(running, dgoal, st.e_rg),
+            e_rg=jnp.where(running, jnp.where(finite, dgoal, jnp.nan), st.e_rg),
             anchor_x=jnp.where(running & check_trap, x, st.anchor_x),
             anchor_y=jnp.where(running & check_trap, y, st.anchor_y),
             traj=traj,
@@ -276,12 +287,19 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
     return fx, fy, v, fynew, jnp.stack([rx, ry]), min_s
 
 
-def check_start(start: Array) -> None:
-    """ValueError unless ``start`` has shape (2,) (a batch belongs in ``plan_batch`` or ``jax.vmap``)."""
+def check_inputs(start: Array, params: Params, env: Env) -> None:
+    """ValueError unless ``start`` (2,), ``params`` and ``env`` are the inputs of one run.
+
+    A batch belongs in ``plan_batch`` or ``jax.vmap(plan)``; the messages say so.
+    """
     if jnp.shape(start) != (2,):
         raise ValueError(
             f"start must have shape (2,), got {jnp.shape(start)}; for many starts use plan_batch or jax.vmap(plan)"
         )
+    if jnp.iscomplexobj(start):
+        raise ValueError(f"start must be real, got dtype {jnp.asarray(start).dtype}")
+    check_params(params)
+    check_env(env)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "rules"))
@@ -310,7 +328,39 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options(), r
       a :class:`Result` of scalars (and (max_steps + 1, 2) / (max_steps, 4)
       buffers with ``options.record``).
     """
-    check_start(start)
+    check_inputs(start, params, env)
     start, params, env = as_dtype(start, params, env)
     stepper = make_stepper(params, env, options, rules)
     return stepper.finish(run_loop(stepper.step, stepper.init(start), is_running, options))
+
+
+# Most points plan_path records by default: (points, 2) + (points, 4) floats.
+MAX_PATH_POINTS = 10**7
+
+
+def plan_path(
+    start: Array,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    rules: Rules = Rules(),
+    max_points: int = MAX_PATH_POINTS,
+) -> Result:
+    """:func:`plan` with the trajectory and force trace, their buffers sized to the run, not to ``max_steps``.
+
+    Two runs: one without buffers counts the moves K, one with ``max_steps = K``
+    records them; the second is the same run (a status other than MAX_STEPS
+    takes precedence over the step limit at step K), so a ``max_steps`` of 10^9
+    costs no memory unless the run is that long.
+
+    Returns:
+      a :class:`Result` with ``trajectory`` (K + 1, 2) and ``forces`` (K, 4).
+
+    Raises:
+      ValueError: the run has more than ``max_points`` points.
+    """
+    first = plan(start, params, env, dataclasses.replace(options, record=False), rules)
+    k = int(first.steps)
+    if k + 1 > max_points:
+        raise ValueError(f"the path has {k + 1:,} points, more than max_points={max_points:,}")
+    return plan(start, params, env, dataclasses.replace(options, record=True, max_steps=max(k, 1)), rules)

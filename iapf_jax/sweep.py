@@ -19,17 +19,15 @@ on disk and the resumable store are :mod:`iapf_jax.io`.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable, Iterator, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .batch import plan_batch
-from .types import GAINS, Options, Params, Problem, Result, Status, param_bound_error
+from .types import GAINS, Options, Params, Problem, Result, Status, finite_in, param_bound_error
 
 Columns = dict[str, np.ndarray]
 
@@ -40,6 +38,10 @@ AXES = GAINS + POINT_AXES
 METRICS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final_x", "final_y")
 # Trajectories cost (max_steps + 1) * 2 floats a run: record at most this many.
 MAX_RECORD_ROWS = 64
+# Random samples are drawn in blocks of this many, each from its own seed (see SweepSpec).
+RANDOM_BLOCK = 65536
+# Default limit of runs in one sweep (runs_sweep(max_runs=...), iapf sweep --max-runs).
+MAX_RUNS = 10**9
 
 
 class SweepError(ValueError):
@@ -80,6 +82,8 @@ class Random:
         _check_name(self.name, self.name)
         if not self.lo < self.hi:
             raise SweepError(f"random axis {self.name!r}: needs lo < hi, got [{self.lo}, {self.hi})")
+        if not math.isfinite(self.hi - self.lo):
+            raise SweepError(f"random axis {self.name!r}: the range [{self.lo:g}, {self.hi:g}) is too wide for a float")
         _check_value(self.name, self.lo, self.name)
         _check_value(self.name, self.hi, self.name)
 
@@ -138,7 +142,11 @@ def parse_set(text: str) -> Grid:
             raise SweepError(f"{text!r}: reversed range (START {lo} > STOP {hi})")
         if lo == hi and num > 1:
             raise SweepError(f"{text!r}: empty range (START == STOP) with NUM {num} > 1")
-        values = np.linspace(lo, hi, num).tolist()
+        if math.isfinite(hi - lo):
+            values = np.linspace(lo, hi, num).tolist()
+        else:  # hi - lo overflows: blend the ends instead (np.linspace would give inf and NaN)
+            t = np.linspace(0.0, 1.0, num)
+            values = (lo * (1.0 - t) + hi * t).tolist()
     else:
         items = [s.strip() for s in rest.split(",")]
         if any(not s for s in items):
@@ -175,7 +183,9 @@ class SweepSpec:
       axes: grid axes, crossed (the last varies fastest).
       random: random axes, drawn jointly ``samples`` times (innermost).
       samples: number of random draws (0 without random axes).
-      seed: seed of ``numpy.random.default_rng`` for the draws.
+      seed: seed (an int >= 0) of the draws: sample k comes from
+        ``numpy.random.default_rng([seed, k // 65536])``, so any rows can be
+        drawn without drawing the ones before them.
     """
 
     axes: tuple[Grid, ...] = ()
@@ -194,6 +204,25 @@ class SweepSpec:
             raise SweepError(f"samples ({self.samples}) given without a random axis")
         if not names:
             raise SweepError("a sweep needs at least one axis (a grid or a random axis)")
+        for name in ("samples", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise SweepError(f"{name} must be an integer >= 0, got {v!r}")
+
+    def check_precision(self, dtype) -> None:
+        """SweepError if a grid value or a random bound is not finite in ``dtype`` (1e39 in float32)."""
+        dtype = np.dtype(dtype)
+        values = [(a.name, v) for a in self.axes for v in a.values]
+        values += [(a.name, v) for a in self.random for v in (a.lo, a.hi)]
+        for name, v in values:
+            if not finite_in(v, dtype):
+                raise SweepError(f"{name}: {v:g} overflows {dtype.name} (largest {float(np.finfo(dtype).max):.3g})")
+
+    def check_runs(self, n_problems: int, max_runs: int) -> None:
+        """SweepError if the sweep has more than ``max_runs`` runs over ``n_problems`` problems."""
+        total = self.runs * n_problems
+        if total > max_runs:
+            raise SweepError(f"the sweep has {total:,} runs, more than the limit of {max_runs:,}; raise the limit")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -214,14 +243,21 @@ class SweepSpec:
             "seed": self.seed,
         }
 
-    @functools.cached_property
-    def _random_values(self) -> np.ndarray:
-        # (samples, n_random) float64, drawn once; deterministic in the seed.
-        if not self.random:
-            return np.zeros((1, 0))
+    def _random_block(self, block: int) -> np.ndarray:
+        """(RANDOM_BLOCK, n_random) float64 draws of samples block * RANDOM_BLOCK onwards."""
         lo = np.array([a.lo for a in self.random])
         hi = np.array([a.hi for a in self.random])
-        return np.random.default_rng(self.seed).uniform(lo, hi, size=(self.samples, len(self.random)))
+        rng = np.random.default_rng([self.seed, block])
+        return rng.uniform(lo, hi, size=(RANDOM_BLOCK, len(self.random)))
+
+    def _random_values(self, samp_k: np.ndarray) -> np.ndarray:
+        """(K, n_random) draws of the samples ``samp_k``: memory in the rows asked for, not in ``samples``."""
+        out = np.empty((len(samp_k), len(self.random)))
+        blocks = samp_k // RANDOM_BLOCK
+        for b in np.unique(blocks):
+            sel = blocks == b
+            out[sel] = self._random_block(int(b))[samp_k[sel] % RANDOM_BLOCK]
+        return out
 
     def rows(self, lo: int, hi: int) -> dict[str, np.ndarray]:
         """The axis values of runs ``lo:hi`` of one problem, as (hi - lo,) float64 columns."""
@@ -234,8 +270,10 @@ class SweepSpec:
             idx = np.unravel_index(grid_k, shape)
             for a, i in zip(self.axes, idx):
                 out[a.name] = np.asarray(a.values, np.float64)[i]
-        for j, ra in enumerate(self.random):
-            out[ra.name] = self._random_values[samp_k, j]
+        if self.random:
+            draws = self._random_values(samp_k)
+            for j, ra in enumerate(self.random):
+                out[ra.name] = draws[:, j]
         return out
 
 
@@ -276,17 +314,20 @@ def batch_inputs(problem: Problem, values: Columns, dtype):
     for j, xy in enumerate("xy"):
         starts[:, j] = values.get(f"start_{xy}", base_start[j])
         goal[:, j] = values.get(f"goal_{xy}", base_goal[j])
-    leaves = {}
+    leaves: dict[str, Any] = {}
     for name in Params._fields:
         base = float(np.asarray(getattr(problem.params, name)))
-        leaves[name] = jnp.asarray(np.broadcast_to(np.asarray(values.get(name, base), dtype), (b,)))
-    env = problem.env._replace(
-        goal=jnp.asarray(goal),
-        obstacles=jnp.asarray(problem.env.obstacles, dtype),
-        obstacle_radius=jnp.asarray(problem.env.obstacle_radius, dtype),
-        robot_radius=jnp.asarray(problem.env.robot_radius, dtype),
-    )
-    return jnp.asarray(starts), Params(**leaves), env
+        leaves[name] = np.broadcast_to(np.asarray(values.get(name, base), dtype), (b,)).copy()
+    # host (NumPy) arrays: they go to the device as the arguments of the compiled call
+    # (jnp.asarray here would compile small conversion programs of its own)
+    host: dict[str, Any] = {
+        "goal": goal,
+        "obstacles": np.asarray(problem.env.obstacles, dtype),
+        "obstacle_radius": np.asarray(problem.env.obstacle_radius, dtype),
+        "robot_radius": np.asarray(problem.env.robot_radius, dtype),
+    }
+    env = problem.env._replace(**host)
+    return starts, Params(**leaves), env
 
 
 def status_labels(codes: np.ndarray) -> np.ndarray:
@@ -332,6 +373,12 @@ def _options_per_problem(problems: Sequence[Problem], options) -> list[Options]:
     return per
 
 
+def check_sweep(spec: SweepSpec, n_problems: int, dtype, max_runs: int = MAX_RUNS) -> None:
+    """Every check a sweep makes before its first run (size limit, values finite in ``dtype``)."""
+    spec.check_runs(n_problems, max_runs)
+    spec.check_precision(dtype)
+
+
 def iter_chunks(
     problems: Sequence[Problem],
     spec: SweepSpec,
@@ -340,6 +387,7 @@ def iter_chunks(
     chunk: int = 4096,
     dtype=np.float32,
     skip: Callable[[Chunk], bool] | None = None,
+    max_runs: int = MAX_RUNS,
 ) -> Iterator[tuple[Chunk, Columns]]:
     """Yields ``(chunk, columns)`` for each chunk not skipped, in run order.
 
@@ -347,7 +395,11 @@ def iter_chunks(
     (default: ``Options(max_steps=problem.max_steps)``). Columns are those of
     :func:`run_chunk` plus ``config`` (the problem's name) and ``run`` (the
     global run id, int64), first.
+
+    Raises (before any run): SweepError if the sweep has more than ``max_runs``
+    runs or a value overflows ``dtype``.
     """
+    check_sweep(spec, len(problems), dtype, max_runs)
     per_problem = _options_per_problem(problems, options)
     for ch in chunks(spec, len(problems), chunk):
         if skip is not None and skip(ch):
@@ -369,6 +421,7 @@ def run_sweep(
     chunk: int = 4096,
     dtype=np.float32,
     progress: Callable[[int, int], None] | None = None,
+    max_runs: int = MAX_RUNS,
 ) -> Columns:
     """Runs a whole sweep in memory and returns its NumPy columns, a row per run.
 
@@ -382,6 +435,7 @@ def run_sweep(
       dtype: float dtype of the runs (``numpy.float32`` or ``numpy.float64``;
         float64 needs ``jax_enable_x64``).
       progress: called as ``progress(runs_done, runs_total)`` after each chunk.
+      max_runs: refuse (SweepError) a sweep of more runs than this.
 
     Returns:
       column name -> (R,) array: ``config`` (str), ``run`` (int64), the axes
@@ -390,7 +444,7 @@ def run_sweep(
     """
     problems = [problems] if isinstance(problems, Problem) else list(problems)
     total, done, parts = len(problems) * spec.runs, 0, []
-    for ch, cols in iter_chunks(problems, spec, options=options, chunk=chunk, dtype=dtype):
+    for ch, cols in iter_chunks(problems, spec, options=options, chunk=chunk, dtype=dtype, max_runs=max_runs):
         parts.append(cols)
         done += ch.hi - ch.lo
         if progress is not None:

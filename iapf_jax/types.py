@@ -15,6 +15,7 @@ from typing import Any, Literal, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Array = jax.Array
 # What a pytree leaf may hold where it enters: a JAX or NumPy array, or a Python number.
@@ -39,6 +40,7 @@ class Status(enum.IntEnum):
     TRAPPED = 2  # no net progress over a window (see ``Options.trap_window``)
     COLLIDED = 3  # a visited point lies on or inside an obstacle
     MAX_STEPS = 4  # ``Options.max_steps`` moves without any of the above
+    INVALID = 5  # a non-finite position or force (NaN/inf input, or an overflow): never counts as reached
 
     @property
     def label(self) -> str:
@@ -90,6 +92,16 @@ GAINS = ("xi", "eta", "r", "m", "n_aux", "n_adapt")
 POSITIVE = ("r", "c", "tol")
 
 
+# Largest Options.max_steps: the step counter is int32 and a run visits max_steps + 1 points.
+MAX_STEPS_LIMIT = 2**31 - 2
+
+
+def finite_in(value: float, dtype) -> bool:
+    """Whether ``value`` is finite once cast to the float ``dtype`` (1e39 is not, in float32)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.isfinite(np.asarray(value, np.float64).astype(np.dtype(dtype))))
+
+
 def param_bound_error(name: str, value: float) -> str | None:
     """Why ``value`` is out of bounds for the :class:`Params` field ``name`` (None when it is fine).
 
@@ -121,26 +133,100 @@ class Env(NamedTuple):
     robot_radius: Array
 
 
-def make_env(goal, obstacles, obstacle_radius=None, robot_radius=0.0, dtype=None) -> Env:
-    """Builds an :class:`Env` from array-likes.
+def _concrete(x) -> np.ndarray | None:
+    """``x`` as a NumPy array, or None inside a trace (values cannot be checked there)."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    return np.asarray(x)
+
+
+def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=None) -> Env:
+    """Builds an :class:`Env` from array-likes, checking shapes and values.
 
     Args:
       goal: (2,) goal position.
-      obstacles: (N, 2) centres.
-      obstacle_radius: (N,) radii, or None for point obstacles.
-      robot_radius: scalar robot radius.
+      obstacles: (N, 2) centres, or (N, 3) ``[x, y, radius]`` rows (then
+        ``obstacle_radius`` must be None); one obstacle may be given flat, as
+        (2,) or (3,); ``()`` or ``[]`` for none.
+      obstacle_radius: (N,) radii (or one radius for all), or None: the radii of
+        (N, 3) rows, else 0 (the paper's point obstacles).
+      robot_radius: scalar robot radius, >= 0.
       dtype: float dtype; default: JAX's default float dtype.
+
+    Raises:
+      ValueError: naming the argument, its shape and what it should be.
     """
     dtype = dtype or jnp.zeros(()).dtype
-    obstacles = jnp.asarray(obstacles, dtype).reshape(-1, 2)
-    if obstacle_radius is None:
-        obstacle_radius = jnp.zeros(obstacles.shape[0], dtype)
-    return Env(
-        goal=jnp.asarray(goal, dtype).reshape(2),
-        obstacles=obstacles,
-        obstacle_radius=jnp.asarray(obstacle_radius, dtype).reshape(obstacles.shape[0]),
-        robot_radius=jnp.asarray(robot_radius, dtype),
-    )
+    obs = jnp.asarray(obstacles, dtype)
+    if obs.size == 0:
+        obs = obs.reshape(0, 2)
+    if obs.ndim == 1 and obs.shape[0] in (2, 3):
+        obs = obs[None]
+    if obs.ndim != 2 or obs.shape[1] not in (2, 3):
+        raise ValueError(
+            f"make_env: obstacles must have shape (N, 2) or (N, 3) ([x, y] or [x, y, radius] rows), got {obs.shape}"
+        )
+    n = obs.shape[0]
+    if obs.shape[1] == 3:
+        if obstacle_radius is not None:
+            raise ValueError("make_env: obstacles has [x, y, radius] rows and obstacle_radius is given too; pass one")
+        obs, radius = obs[:, :2], obs[:, 2]
+    elif obstacle_radius is None:
+        radius = jnp.zeros(n, dtype)
+    else:
+        radius = jnp.asarray(obstacle_radius, dtype)
+        if radius.ndim == 0:
+            radius = jnp.full(n, radius, dtype)
+        if radius.shape != (n,):
+            raise ValueError(f"make_env: obstacle_radius must have shape ({n},) for {n} obstacles, got {radius.shape}")
+    goal = jnp.asarray(goal, dtype)
+    if goal.shape != (2,):
+        raise ValueError(f"make_env: goal must have shape (2,), got {goal.shape}")
+    robot = jnp.asarray(robot_radius, dtype)
+    if robot.shape != ():
+        raise ValueError(f"make_env: robot_radius must be a scalar, got shape {robot.shape}")
+    for name, x in (("goal", goal), ("obstacles", obs), ("obstacle_radius", radius), ("robot_radius", robot)):
+        v = _concrete(x)
+        if v is not None and not np.all(np.isfinite(v)):
+            raise ValueError(f"make_env: {name} must be finite (in {jnp.dtype(dtype).name}), got {v.tolist()}")
+    for name, x in (("obstacle_radius", radius), ("robot_radius", robot)):
+        v = _concrete(x)
+        if v is not None and np.any(v < 0):
+            raise ValueError(f"make_env: {name} must be >= 0, got {v.tolist()}")
+    return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
+
+
+def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
+    """ValueError unless ``env`` has the shapes of one run (``batch``: a goal may also be (batch, 2))."""
+    n = jnp.shape(env.obstacles)[0] if jnp.ndim(env.obstacles) == 2 else None
+    goal_ok = ((2,),) if batch is None else ((2,), (batch, 2))
+    if jnp.shape(env.goal) not in goal_ok:
+        want = " or ".join(str(s) for s in goal_ok)
+        raise ValueError(f"{where}.goal must have shape {want}, got {jnp.shape(env.goal)}")
+    if n is None or jnp.shape(env.obstacles)[1] != 2:
+        raise ValueError(
+            f"{where}.obstacles must have shape (N, 2), got {jnp.shape(env.obstacles)}; build it with make_env"
+        )
+    if jnp.shape(env.obstacle_radius) != (n,):
+        raise ValueError(f"{where}.obstacle_radius must have shape ({n},), got {jnp.shape(env.obstacle_radius)}")
+    if jnp.shape(env.robot_radius) != ():
+        raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
+
+
+def check_params(params: Params, batch: int | None = None) -> None:
+    """ValueError unless every leaf of ``params`` is a scalar (or, with ``batch``, a (batch,) array)."""
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be a Params, got {type(params).__name__}")
+    for name, x in zip(Params._fields, params):
+        shape = jnp.shape(x)
+        if shape == () or (batch is not None and shape == (batch,)):
+            continue
+        if batch is None:
+            raise ValueError(
+                f"params.{name} must be a scalar, got shape {shape}; for a batch of gains use plan_batch "
+                "(or jax.vmap(plan))"
+            )
+        raise ValueError(f"params.{name} must be a scalar or have shape ({batch},), got {shape}")
 
 
 @jax.tree_util.register_dataclass
@@ -217,8 +303,20 @@ class Options:
         _one_of("loop", self.loop, LoopKind)
         if not isinstance(self.method, str):
             raise ValueError(f"method must be a method name, got {self.method!r}")
-        if self.max_steps < 1 or self.trap_window < 1:
-            raise ValueError("max_steps and trap_window must be positive")
+        for name in ("max_steps", "trap_window"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ValueError(f"{name} must be an integer, got {type(v).__name__} {v!r}")
+        if not 1 <= self.max_steps <= MAX_STEPS_LIMIT:
+            raise ValueError(f"max_steps must be in 1..{MAX_STEPS_LIMIT} (an int32 step count), got {self.max_steps}")
+        if self.trap_window < 1:
+            raise ValueError(f"trap_window must be >= 1, got {self.trap_window}")
+        tr = self.trap_ratio
+        if isinstance(tr, bool) or not isinstance(tr, (int, float)) or not math.isfinite(tr) or tr < 0:
+            raise ValueError(f"trap_ratio must be a finite number >= 0, got {tr!r}")
+        for name in ("aux", "record"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
 
 
 def literal_values(kind) -> tuple[str, ...]:

@@ -82,7 +82,7 @@ BAD = [
     (lambda t: t.replace("goal = [10.0, 5.0]", "goal = [inf, 5.0]"), "env.goal[0]: must be finite"),
     (lambda t: t.replace("c = 0.01", "c = 0.0"), "params.c: must be > 0"),
     (lambda t: t.replace("tol = 0.01", "tol = -0.01"), "params.tol: must be > 0"),
-    (lambda t: t.replace("max_steps = 5000", "max_steps = 0"), "params.max_steps: must be > 0"),
+    (lambda t: t.replace("max_steps = 5000", "max_steps = 0"), "params.max_steps: must be in 1.."),
     (lambda t: t.replace("max_steps = 5000", "max_steps = 50.5"), "params.max_steps: expected an integer"),
     (lambda t: t.replace("eta = 2.0", "eta = -2.0"), "params.eta: must be >= 0"),
     (lambda t: t.replace("n_aux = 3.0", "n_aux = -1"), "params.n_aux: must be >= 0"),

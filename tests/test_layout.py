@@ -80,7 +80,7 @@ def test_imports_go_one_way_and_nothing_imports_cli():
                 bad.append(f"{name}:{line} imports {target}: nothing outside cli imports cli")
             elif LAYER[theirs] > LAYER[mine] or (mine != theirs and LAYER[mine] == LAYER[theirs] == 1 and mine == "io"):
                 bad.append(f"{name}:{line} ({mine}) imports {target} ({theirs}): against the layers")
-            if not top:
+            if not top and (name, target) != ("iapf_jax.cli", "iapf_jax.cli.app"):  # the entry loads JAX late
                 bad.append(f"{name}:{line} imports {target} inside a function: imports belong at the top")
     assert not bad, "\n".join(bad)
 

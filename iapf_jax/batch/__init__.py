@@ -25,7 +25,7 @@ import numpy as np
 
 from ..loops import no_reverse_mode
 from ..planner import Rules, plan
-from ..types import Array, Engine, Env, Options, Params, Result, as_dtype, literal_values
+from ..types import Array, Engine, Env, Options, Params, Result, as_dtype, check_env, check_params, literal_values
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
 from .pool import batch_axes, pool
@@ -61,13 +61,12 @@ def lane_utilisation(result: Result, stats: BatchStats) -> float:
 
 def _check(starts, params: Params, env: Env) -> int:
     if jnp.ndim(starts) != 2 or jnp.shape(starts)[1] != 2:
-        raise ValueError(f"starts must have shape (B, 2), got {jnp.shape(starts)}")
+        raise ValueError(f"starts must have shape (B, 2), got {jnp.shape(starts)}; for one start use plan")
+    if jnp.iscomplexobj(starts):
+        raise ValueError(f"starts must be real, got dtype {jnp.asarray(starts).dtype}")
     b = jnp.shape(starts)[0]
-    for name, x in zip(Params._fields, params):
-        if jnp.ndim(x) not in (0, 1) or (jnp.ndim(x) == 1 and jnp.shape(x)[0] != b):
-            raise ValueError(f"params.{name} must be a scalar or have shape ({b},), got {jnp.shape(x)}")
-    if jnp.shape(env.goal) not in ((2,), (b, 2)):
-        raise ValueError(f"env.goal must have shape (2,) or ({b}, 2), got {jnp.shape(env.goal)}")
+    check_params(params, batch=b)
+    check_env(env, batch=b)
     return b
 
 

@@ -1,45 +1,49 @@
 """The ``iapf`` command line: ``run | reproduce | sweep | plot | tune``, one module per verb.
 
-Each verb module has ``add_parser(sub)`` and ``main(args) -> exit status``.
-Bad input exits with status 2 and one line on stderr, never a traceback.
-Nothing in the package imports this one.
+Each verb module has ``add_parser(sub)`` and ``main(args) -> exit status``;
+:mod:`.app` puts them together. Bad input exits with status 2 and one line on
+stderr, never a traceback. Nothing in the package imports this one.
+
+This module stays light (no JAX) so that :func:`entry`, the console script,
+owns Ctrl-C from the first moment.
 """
 
 from __future__ import annotations
 
-import argparse
+import importlib
+import os
+import signal
 import sys
 
-from . import plot, reproduce, run, sweep, tune
-from .common import USER_ERRORS, Parser, set_xla_flags
 
-VERBS = (run, reproduce, sweep, plot, tune)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The ``iapf`` parser with every verb of :data:`VERBS`."""
-    parser = Parser(prog="iapf", description="The Improved APF path planner (JAX).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
-    for verb in VERBS:
-        verb.add_parser(sub)
-    return parser
+def _interrupted_while_loading(signum, frame) -> None:
+    os.write(2, b"iapf: interrupted\n")
+    os._exit(130)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``iapf`` console script; returns the exit status."""
-    try:
-        args = build_parser().parse_args(argv)
-        set_xla_flags(getattr(args, "precision", None))
-        return args.func(args)
-    except USER_ERRORS as err:
-        print(f"iapf: error: {err}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        return 0
-    except OSError as err:  # an output path that cannot be written, found only when writing
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"iapf: error: {where}{err.strerror or err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("iapf: interrupted", file=sys.stderr)
-        return 130
+def entry() -> None:
+    """The ``iapf`` console script: :func:`main`, with Ctrl-C ending it at once with one line and 130.
+
+    SIGINT always interrupts, also when inherited as ignored (a background job
+    of a script). While JAX loads (about a second), it leaves at once; after
+    that it raises KeyboardInterrupt, which :func:`main` turns into one line and
+    130, and the process then leaves without the interpreter's teardown, which
+    can race XLA's compile threads (seen: a segfault after "interrupted"). What
+    a sweep saved is on disk already: each part is written whole.
+    """
+    signal.signal(signal.SIGINT, _interrupted_while_loading)
+    from .app import main  # after the handler: this import loads JAX
+
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
+def __getattr__(name: str):
+    if name in ("main", "build_parser", "VERBS"):
+        return getattr(importlib.import_module(".app", __name__), name)
+    raise AttributeError(f"module 'iapf_jax.cli' has no attribute {name!r}")

@@ -1,7 +1,5 @@
 """``python -m iapf_jax.cli``: the ``iapf`` command."""
 
-import sys
+from . import entry
 
-from . import main
-
-sys.exit(main())
+entry()

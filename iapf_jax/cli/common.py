@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 from pathlib import Path
 
@@ -145,6 +146,21 @@ def finite_or_none(x) -> float | None:
     return x if np.isfinite(x) else None
 
 
+def _json_safe(obj):
+    if isinstance(obj, float):
+        return finite_or_none(obj)
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def dumps(obj, **kwargs) -> str:
+    """Strict JSON of ``obj``: every non-finite float becomes null (``json.dumps`` would write NaN/Infinity)."""
+    return json.dumps(_json_safe(obj), allow_nan=False, **kwargs)
+
+
 def result_record(res, index=None) -> dict:
     """JSON-ready dict of one :class:`Result` (or of row ``index`` of a batched one)."""
 
@@ -158,5 +174,5 @@ def result_record(res, index=None) -> dict:
         "e_rg": finite_or_none(pick(res.e_rg)),
         "d_trav": finite_or_none(pick(res.d_trav)),
         "min_clearance": finite_or_none(pick(res.min_clearance)),  # None without obstacles
-        "final": [float(final[0]), float(final[1])],
+        "final": [finite_or_none(final[0]), finite_or_none(final[1])],
     }

@@ -13,6 +13,7 @@ import pyarrow.compute as pc
 
 from .. import plotting
 from ..io.config import load_config
+from ..io.store import config_digest
 from ..io.tables import column, read_table
 from ..sweep import AXES, MAX_RECORD_ROWS, record_rows
 from ..types import Options, Status
@@ -75,6 +76,8 @@ def main(args) -> int:
     if args.rows is not None:
         raise UsageError("--rows is for --kind paths")
     table = _select_config(table, args)
+    if table.num_rows == 0:
+        raise UsageError(f"{args.results}: no rows to plot" + (f" for --config {args.config}" if args.config else ""))
     status = _status(table, args.results)
     steps, d_trav = (table.column(c).to_numpy() for c in ("steps", "d_trav"))
     if args.kind == "heatmap":
@@ -130,6 +133,7 @@ def _plot_paths(args, table, meta) -> int:
         if configs[where[r]] != key:
             raise UsageError(f"--rows: run {r} is of config {configs[where[r]]!r}, not {key!r}")
         sel.append(where[r])
+    _check_config_digest(meta, key, args.config)
     values = {a: np.asarray([float(table.column(a)[i].as_py()) for i in sel], np.float64) for a in axes}
     res = record_rows(problem, values, _options_of(meta, key, problem), dtype_of(precision))
     assert res.trajectory is not None  # record_rows records
@@ -153,7 +157,23 @@ def _plot_paths(args, table, meta) -> int:
 def _options_of(meta: dict, key: str, problem) -> Options:
     """The sweep's options for config ``key`` (from the table's metadata, else the config's)."""
     fields = {f.name for f in dataclasses.fields(Options)}
-    for cfg, opts in zip(meta.get("configs", []), meta.get("options", [])):
-        if cfg.get("name") == key:
-            return Options(**{k: v for k, v in opts.items() if k in fields})
+    try:
+        for cfg, opts in zip(meta.get("configs", []), meta.get("options", [])):
+            if cfg.get("name") == key:
+                return Options(**{k: v for k, v in opts.items() if k in fields})
+    except (AttributeError, TypeError, ValueError) as err:
+        raise UsageError(f"malformed sweep metadata (options of {key!r}): {err}") from None
     return Options(max_steps=problem.max_steps)
+
+
+def _check_config_digest(meta: dict, key: str, config) -> None:
+    """UsageError unless ``config`` is byte for byte the file the sweep ran for ``key`` (its sha256)."""
+    try:
+        recorded = next((c.get("sha256") for c in meta.get("configs", []) if c.get("name") == key), None)
+    except (AttributeError, TypeError):
+        raise UsageError("malformed sweep metadata (configs)") from None
+    if recorded is not None and recorded != config_digest(config):
+        raise UsageError(
+            f"--config {config}: differs from the config the sweep ran for {key!r} (sha256); re-running its rows "
+            "needs that file"
+        )

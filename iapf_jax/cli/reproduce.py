@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import numpy as np
 from .. import paper, plotting
 from ..io.atomic import atomic_write_bytes
 from ..io.config import load_paper_problems
-from .common import add_json, add_precision, check_output_path, dtype_of, parent, set_precision
+from .common import add_json, add_precision, check_output_path, dtype_of, dumps, parent, set_precision
 
 
 def add_parser(sub) -> None:
@@ -41,11 +40,11 @@ def main(args) -> int:
     md = paper.markdown_table(rows)
     if args.json:
         for r in rows:
-            print(json.dumps(r))
+            print(dumps(r))
     else:
         print(md)
     atomic_write_bytes(out / "table3.md", (md + "\n").encode())
-    atomic_write_bytes(out / "table3.json", (json.dumps(rows, indent=1) + "\n").encode())
+    atomic_write_bytes(out / "table3.json", (dumps(rows, indent=1) + "\n").encode())
 
     titles = [f"{p.name.upper()}: I-APF {r['steps']} steps, T-APF {r['tapf_status']}" for p, r in zip(problems, rows)]
     paths = [{k: np.asarray(v.trajectory)[: int(v.steps) + 1] for k, v in run.items()} for run in runs]

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 from .. import plotting
 from ..io.config import load_config
-from ..planner import plan
+from ..planner import plan, plan_path
 from ..types import Options
-from .common import add_json, add_method, add_precision, check_figure_path, dtype_of, format_table, parent
-from .common import result_record, set_precision
+from .common import UsageError, add_json, add_method, add_precision, check_figure_path, dtype_of, format_table, parent
+from .common import dumps, result_record, set_precision
 
 _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]
 
@@ -31,8 +30,14 @@ def main(args) -> int:
         check_figure_path(args.plot, "--plot")
     rows, trajs = [], []
     for path, prob in zip(args.configs, problems):
-        opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps, record=bool(args.plot))
-        res = plan(prob.start, prob.params, prob.env, opts)
+        opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps)
+        if args.plot:  # buffers sized to the run, not to max_steps
+            try:
+                res = plan_path(prob.start, prob.params, prob.env, opts)
+            except ValueError as err:
+                raise UsageError(f"--plot {args.plot}: {path}: {err}") from None
+        else:
+            res = plan(prob.start, prob.params, prob.env, opts)
         row = {
             "config": str(path),
             "name": prob.name,
@@ -42,10 +47,10 @@ def main(args) -> int:
             **result_record(res),
         }
         rows.append(row)
-        if args.plot:
+        if res.trajectory is not None:
             trajs.append(res.trajectory[: int(res.steps) + 1])
         if args.json:
-            print(json.dumps(row), flush=True)
+            print(dumps(row), flush=True)
     if not args.json:
         print(format_table(rows, _COLUMNS))
     if args.plot:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -13,8 +14,8 @@ import numpy as np
 from .. import sweep as sw
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest
-from ..io.tables import FORMATS, TableError, column, format_for
-from ..types import Options, Status
+from ..io.tables import FORMATS, TableError, column, format_for, read_table
+from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
 
@@ -43,6 +44,13 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the random draws (default 0)")
     p.add_argument("--chunk", type=int, default=4096, metavar="N", help="runs per compiled batch (default 4096)")
     p.add_argument("--max-steps", type=int, default=None, metavar="N", help="step limit (default: each config's)")
+    p.add_argument(
+        "--max-runs",
+        type=int,
+        default=sw.MAX_RUNS,
+        metavar="N",
+        help="refuse a sweep of more runs than this (default %(default)s)",
+    )
     p.add_argument("--out", required=True, metavar="PATH", help="the results table")
     p.add_argument("--format", choices=list(FORMATS), default=None, help="default: from the suffix of --out")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from PATH.parts/")
@@ -115,6 +123,22 @@ def summary(status: np.ndarray, d_trav: np.ndarray) -> str:
     return "\n".join(lines)
 
 
+def _already_done(out: Path, store: SweepStore) -> int:
+    """``--resume`` of a sweep whose table is written: 0 and its summary if it is this sweep's, else UsageError."""
+    try:
+        table, meta = read_table(out)
+    except TableError:
+        meta = None
+    if meta != store.manifest:
+        raise UsageError(
+            f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "
+            "drop --resume to overwrite it"
+        )
+    print(f"{out} is already complete (nothing to resume)", file=sys.stderr)
+    print(summary(column(table, "status"), column(table, "d_trav")))
+    return 0
+
+
 def main(args) -> int:
     set_precision(args.precision)
     out = Path(args.out)
@@ -125,9 +149,15 @@ def main(args) -> int:
     check_output_path(out, "--out")
     if args.chunk < 1:
         raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if args.max_steps is not None and not 1 <= args.max_steps <= MAX_STEPS_LIMIT:
+        raise UsageError(f"--max-steps must be in 1..{MAX_STEPS_LIMIT}, got {args.max_steps}")
+    if args.max_runs < 1:
+        raise UsageError(f"--max-runs must be >= 1, got {args.max_runs}")
     spec = _spec(args)
+    try:
+        sw.check_sweep(spec, len(args.configs), dtype_of(args.precision), args.max_runs)
+    except sw.SweepError as err:
+        raise UsageError(f"{err} (--max-runs)" if "limit" in str(err) else str(err)) from None
     chunk = min(args.chunk, max(spec.runs, 1))  # a chunk larger than one problem's runs would only run padding
     dtype = dtype_of(args.precision)
     loaded = [load_config(p, dtype) for p in args.configs]
@@ -141,7 +171,8 @@ def main(args) -> int:
         {
             "spec": spec.to_json(),
             "configs": [
-                {"path": str(path), "name": n, "sha256": config_digest(path)} for path, n in zip(args.configs, names)
+                {"path": os.path.normpath(path), "name": n, "sha256": config_digest(path)}
+                for path, n in zip(args.configs, names)
             ],
             "precision": args.precision,
             "chunk": chunk,
@@ -149,19 +180,26 @@ def main(args) -> int:
             "runs": spec.runs * len(problems),
         },
     )
+    if args.resume and out.exists() and not store.parts.exists():
+        return _already_done(out, store)
     store.open(args.resume)
     all_chunks = sw.chunks(spec, len(problems), chunk)
     total = store.manifest["runs"]
+    damaged = store.damaged(all_chunks)
+    if damaged:
+        print(f"resuming: {damaged} damaged part(s) removed, to run again", file=sys.stderr)
     done = store.runs_done(all_chunks)
     if done:
         print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
     bar = Progress(total, done, sys.stderr, not args.no_progress)
-    for ch, cols in sw.iter_chunks(problems, spec, options=options, chunk=chunk, dtype=np.dtype(dtype), skip=store.has):
+    for ch, cols in sw.iter_chunks(
+        problems, spec, options=options, chunk=chunk, dtype=np.dtype(dtype), skip=store.has, max_runs=args.max_runs
+    ):
         store.write(ch, cols)
         done += ch.hi - ch.lo
         bar(done)
     bar(done, final=True)
-    table = store.finish(all_chunks, fmt)
-    print(f"wrote {out} ({table.num_rows} rows, {fmt})", file=sys.stderr)
-    print(summary(column(table, "status"), column(table, "d_trav")))
+    status, d_trav = store.finish(all_chunks, fmt)
+    print(f"wrote {out} ({len(status)} rows, {fmt})", file=sys.stderr)
+    print(summary(status, d_trav))
     return 0

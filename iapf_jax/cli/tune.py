@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import jax.numpy as jnp
@@ -11,7 +10,7 @@ import numpy as np
 from ..io.config import check_start, load_config
 from ..tune import DEFAULT_LEARNING_RATE, tune
 from ..types import GAINS, Status
-from .common import UsageError, add_json, add_precision, dtype_of, finite_or_none, format_table, parent
+from .common import UsageError, add_json, add_precision, dtype_of, dumps, finite_or_none, format_table, parent
 from .common import set_precision
 
 
@@ -105,7 +104,7 @@ def main(args) -> int:
         "after": after,
     }
     if args.json:
-        print(json.dumps(record))
+        print(dumps(record))
         return 0
     rows = []
     for label, side in (("before", before), ("after", after)):

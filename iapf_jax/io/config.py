@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..paper import PAPER_TABLE3
-from ..types import GAINS, POSITIVE, Env, Params, Problem, make_env, param_bound_error
+from ..types import GAINS, MAX_STEPS_LIMIT, finite_in, POSITIVE, Env, Params, Problem, make_env, param_bound_error
 
 
 class ConfigError(ValueError):
@@ -45,19 +45,32 @@ _PARAMS_REQUIRED = ("xi", "eta", "r", "m", "n_aux", "c", "tol", "max_steps")
 _PARAMS_OPTIONAL = {"n_adapt": 1.0}
 
 
-def _number(src: str, key: str, value: Any) -> float:
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:20]}...{text[-8:]} ({len(text)} characters)"
+
+
+def _number(src: str, key: str, value: Any, dtype=np.float64) -> float:
+    """``value`` as a float that is finite in ``dtype`` (the run's precision), else ConfigError."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{src}: {key}: expected a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
+        raise ConfigError(f"{src}: {key}: expected a number, got {type(value).__name__} {_short(value)}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ConfigError(f"{src}: {key}: too large for a float: {_short(value)}") from None
+    if not math.isfinite(v):
         raise ConfigError(f"{src}: {key}: must be finite, got {value!r}")
-    return float(value)
+    if not finite_in(v, dtype):
+        big = float(np.finfo(dtype).max)
+        raise ConfigError(f"{src}: {key}: {v:g} overflows {dtype.name} (largest {big:.3g})")
+    return v
 
 
-def _vector(src: str, key: str, value: Any, sizes: tuple[int, ...]) -> list[float]:
+def _vector(src: str, key: str, value: Any, sizes: tuple[int, ...], dtype=np.float64) -> list[float]:
     if not isinstance(value, list) or len(value) not in sizes:
         want = " or ".join(str(s) for s in sizes)
-        raise ConfigError(f"{src}: {key}: expected a list of {want} numbers, got {value!r}")
-    return [_number(src, f"{key}[{i}]", v) for i, v in enumerate(value)]
+        raise ConfigError(f"{src}: {key}: expected a list of {want} numbers, got {_short(value)}")
+    return [_number(src, f"{key}[{i}]", v, dtype) for i, v in enumerate(value)]
 
 
 def _check_keys(src: str, table: str, got: Mapping, required, optional) -> None:
@@ -86,6 +99,19 @@ def check_start(start, env: Env, source: str, key: str = "env.start") -> None:
             raise ConfigError(f"{source}: {key}: {start} is inside obstacle {i} ({obstacle})")
 
 
+def check_goal(env: Env, source: str) -> None:
+    """Raises ConfigError if the goal lies on or inside an obstacle (no run could reach it without colliding)."""
+    goal = np.asarray(env.goal, float)
+    centres = np.asarray(env.obstacles, float).reshape(-1, 2)
+    if len(centres):
+        radii = np.asarray(env.obstacle_radius, float)
+        clear = np.hypot(*(goal - centres).T) - radii - float(env.robot_radius)
+        i = int(np.argmin(clear))
+        if clear[i] <= 0:
+            obstacle = centres[i].tolist() + ([float(radii[i])] if radii[i] else [])
+            raise ConfigError(f"{source}: env.goal: {goal.tolist()} is inside obstacle {i} ({obstacle})")
+
+
 def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Problem:
     """Validates a parsed config (the TOML's dict) and builds a :class:`Problem`.
 
@@ -98,6 +124,7 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
       ConfigError: with a one-line message naming ``source`` and the key.
     """
     src = source
+    dtype = np.dtype(dtype or jnp.zeros(()).dtype)
     if not isinstance(data, Mapping):
         raise ConfigError(f"{src}: expected a table with [env] and [params]")
     _check_keys(src, "", data, ("env", "params"), ())
@@ -108,18 +135,18 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
     _check_keys(src, "params", par_t, _PARAMS_REQUIRED, _PARAMS_OPTIONAL)
 
-    start = _vector(src, "env.start", env_t["start"], (2,))
-    goal = _vector(src, "env.goal", env_t["goal"], (2,))
+    start = _vector(src, "env.start", env_t["start"], (2,), dtype)
+    goal = _vector(src, "env.goal", env_t["goal"], (2,), dtype)
     obs_raw = env_t["obstacles"]
     if not isinstance(obs_raw, list):
         raise ConfigError(f"{src}: env.obstacles: expected a list of [x, y] or [x, y, radius], got {obs_raw!r}")
-    obstacles = [_vector(src, f"env.obstacles[{i}]", o, (2, 3)) for i, o in enumerate(obs_raw)]
+    obstacles = [_vector(src, f"env.obstacles[{i}]", o, (2, 3), dtype) for i, o in enumerate(obs_raw)]
     centres = np.array([o[:2] for o in obstacles], float).reshape(-1, 2)
     radii = np.array([o[2] if len(o) == 3 else 0.0 for o in obstacles], float)
     for i, rad in enumerate(radii):
         if rad < 0:
             raise ConfigError(f"{src}: env.obstacles[{i}]: radius must be >= 0, got {rad}")
-    robot_radius = _number(src, "env.robot_radius", env_t.get("robot_radius", 0.0))
+    robot_radius = _number(src, "env.robot_radius", env_t.get("robot_radius", 0.0), dtype)
     if robot_radius < 0:
         raise ConfigError(f"{src}: env.robot_radius: must be >= 0, got {robot_radius}")
 
@@ -127,18 +154,18 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     max_steps = p.pop("max_steps")
     if isinstance(max_steps, bool) or not isinstance(max_steps, int):
         raise ConfigError(f"{src}: params.max_steps: expected an integer, got {max_steps!r}")
-    if max_steps <= 0:
-        raise ConfigError(f"{src}: params.max_steps: must be > 0, got {max_steps}")
-    vals = {k: _number(src, f"params.{k}", v) for k, v in p.items()}
+    if not 0 < max_steps <= MAX_STEPS_LIMIT:
+        raise ConfigError(f"{src}: params.max_steps: must be in 1..{MAX_STEPS_LIMIT}, got {_short(max_steps)}")
+    vals = {k: _number(src, f"params.{k}", v, dtype) for k, v in p.items()}
     for k in POSITIVE + GAINS:
         why = param_bound_error(k, vals[k])
         if why:
             raise ConfigError(f"{src}: params.{k}: {why.removeprefix(k + ' ')}")
 
-    dtype = dtype or jnp.zeros(()).dtype
     params = Params(**{k: jnp.asarray(v, dtype) for k, v in vals.items()})
     env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
     check_start(start, env, src)
+    check_goal(env, src)
     name = Path(source).stem if source != "<config>" else "config"
     return Problem(start=jnp.asarray(start, dtype), params=params, env=env, name=name, max_steps=max_steps)
 

@@ -2,10 +2,12 @@
 
 A sweep to ``OUT`` writes each finished chunk to ``OUT.parts/chunk-NNNNNN.parquet``
 next to ``manifest.json``, which holds what defines the sweep (spec, configs and
-their sha256, precision, chunk, options). At the end the parts are joined into
-``OUT`` through a temporary file and a rename, and the parts folder is removed.
-A killed sweep so leaves no half-written table, and a resumed one reruns only
-the missing chunks (after checking the manifest matches) and gives the same table.
+their sha256, precision, chunk, options). Each part records the manifest's
+digest. At the end the parts are streamed into ``OUT`` through a temporary file
+and a rename (memory of one part), and the parts folder is removed. A killed
+sweep so leaves no half-written table; a resumed one checks every part (readable,
+its row count, its columns, its manifest digest), runs again the chunks whose
+part is missing or damaged, and gives the same table.
 """
 
 from __future__ import annotations
@@ -13,17 +15,19 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..sweep import Chunk, Columns
-from .atomic import atomic_write_bytes
-from .tables import columns_to_table, write_table
+from ..sweep import METRICS, Chunk, Columns
+from .atomic import atomic_write_bytes, remove_stale_temporaries
+from .tables import column, columns_to_table, write_tables
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
+_DIGEST_KEY = b"iapf_manifest_sha256"
 
 
 class StoreError(ValueError):
@@ -47,11 +51,24 @@ class SweepStore:
         self.out = Path(out)
         self.parts = Path(str(self.out) + ".parts")
         self.manifest = {"version": MANIFEST_VERSION, **manifest}
+        text = json.dumps(self.manifest, sort_keys=True).encode()
+        self.digest = hashlib.sha256(text).hexdigest().encode()
+        self._checked: dict[int, bool] = {}
+
+    def _part_files(self) -> list[Path]:
+        return sorted(self.parts.glob("chunk-*.parquet")) if self.parts.is_dir() else []
 
     def open(self, resume: bool) -> None:
-        """Creates the parts folder, or checks an existing one against the manifest (``resume`` only)."""
+        """Creates the parts folder, or checks an existing one against the manifest (``resume`` only).
+
+        A folder that holds no part yet (a sweep that failed before its first
+        chunk) is taken over whatever its manifest says: there is nothing to lose.
+        Temporary files that a killed write left behind are removed.
+        """
         mpath = self.parts / "manifest.json"
-        if self.parts.exists():
+        if self.parts.exists() and not self.parts.is_dir():
+            raise StoreError(f"{self.parts}: exists and is not a folder; delete it")
+        if self._part_files():
             if not resume:
                 raise StoreError(f"{self.parts} holds an unfinished sweep: resume it, or delete it")
             try:
@@ -66,29 +83,70 @@ class SweepStore:
                         f"resume: the sweep in {self.parts} differs in {key!r}; delete it or rerun it as it was"
                     )
         self.parts.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.parts)
+        remove_stale_temporaries(self.out.parent, self.out)
         atomic_write_bytes(mpath, json.dumps(self.manifest, indent=1).encode())
 
     def part(self, ch: Chunk) -> Path:
         """The part file of chunk ``ch``."""
         return self.parts / f"chunk-{ch.position:06d}.parquet"
 
+    def _valid(self, ch: Chunk) -> bool:
+        path = self.part(ch)
+        try:
+            meta = pq.read_metadata(path)
+            schema = pq.read_schema(path)
+        except (OSError, pa.ArrowInvalid):
+            return False
+        return (
+            meta.num_rows == ch.hi - ch.lo
+            and (schema.metadata or {}).get(_DIGEST_KEY) == self.digest
+            and set(METRICS) <= set(schema.names)
+        )
+
     def has(self, ch: Chunk) -> bool:
-        """Whether chunk ``ch`` is already saved."""
-        return self.part(ch).exists()
+        """Whether chunk ``ch`` is saved whole (checked once; a damaged part is removed, to run again)."""
+        if ch.position not in self._checked:
+            ok = self.part(ch).exists() and self._valid(ch)
+            if not ok:
+                self.part(ch).unlink(missing_ok=True)
+            self._checked[ch.position] = ok
+        return self._checked[ch.position]
+
+    def damaged(self, chunks: Sequence[Chunk]) -> int:
+        """Checks every part of ``chunks`` (see :meth:`has`); returns how many were there but damaged."""
+        present = {ch.position for ch in chunks if self.part(ch).exists()}
+        return sum(1 for ch in chunks if ch.position in present and not self.has(ch))
 
     def runs_done(self, chunks: Sequence[Chunk]) -> int:
-        """Runs of ``chunks`` already saved."""
+        """Runs of ``chunks`` already saved whole."""
         return sum(ch.hi - ch.lo for ch in chunks if self.has(ch))
 
     def write(self, ch: Chunk, cols: Columns) -> None:
-        """Saves the columns of chunk ``ch`` (atomically)."""
+        """Saves the columns of chunk ``ch`` (atomically), tagged with the manifest's digest."""
+        table = columns_to_table(cols)
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), _DIGEST_KEY: self.digest})
         sink = pa.BufferOutputStream()
-        pq.write_table(columns_to_table(cols), sink)
+        pq.write_table(table, sink)
         atomic_write_bytes(self.part(ch), sink.getvalue().to_pybytes())
+        self._checked[ch.position] = True
 
-    def finish(self, chunks: Sequence[Chunk], fmt: str | None = None) -> pa.Table:
-        """Joins every chunk's part into ``out`` (with the manifest as metadata) and removes the parts."""
-        table = pa.concat_tables([pq.read_table(self.part(ch)) for ch in chunks])
-        write_table(table, self.out, fmt, metadata=self.manifest)
+    def finish(self, chunks: Sequence[Chunk], fmt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Streams every chunk's part into ``out`` (the manifest as metadata), removes the parts.
+
+        Returns:
+          (status labels, d_trav) of every row, for a summary.
+        """
+        status, d_trav = [], []
+
+        def tables() -> Iterator[pa.Table]:
+            for ch in chunks:
+                t = pq.read_table(self.part(ch))
+                t = t.replace_schema_metadata({k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY})
+                status.append(column(t, "status"))
+                d_trav.append(column(t, "d_trav"))
+                yield t
+
+        write_tables(tables(), self.out, fmt, metadata=self.manifest)
         shutil.rmtree(self.parts)
-        return table
+        return np.concatenate(status), np.concatenate(d_trav)

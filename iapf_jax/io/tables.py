@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 import pyarrow as pa
@@ -41,6 +41,8 @@ class TableFormat:
       write: ``write(table, path)``.
       read: ``read(path) -> table``.
       metadata: whether the format keeps a table's schema metadata.
+      writer: ``writer(path, schema)`` -> an object with ``write_table(table)``
+        and ``close()``, to write a table piece by piece (memory of one piece).
     """
 
     name: str
@@ -48,6 +50,7 @@ class TableFormat:
     write: Callable[[pa.Table, Path], None]
     read: Callable[[Path], pa.Table]
     metadata: bool
+    writer: Callable[[str, pa.Schema], Any]
 
 
 FORMATS: dict[str, TableFormat] = {}
@@ -59,8 +62,14 @@ def register_format(fmt: TableFormat) -> TableFormat:
     return fmt
 
 
-register_format(TableFormat("parquet", (".parquet", ".pq"), lambda t, p: pq.write_table(t, p), pq.read_table, True))
-register_format(TableFormat("csv", (".csv",), lambda t, p: pacsv.write_csv(t, p), pacsv.read_csv, False))
+register_format(
+    TableFormat(
+        "parquet", (".parquet", ".pq"), lambda t, p: pq.write_table(t, p), pq.read_table, True, pq.ParquetWriter
+    )
+)
+register_format(
+    TableFormat("csv", (".csv",), lambda t, p: pacsv.write_csv(t, p), pacsv.read_csv, False, pacsv.CSVWriter)
+)
 
 
 def format_for(path, name: str | None = None) -> TableFormat:
@@ -122,6 +131,31 @@ def write_table(table: pa.Table | dict, path, fmt: str | None = None, metadata: 
     with atomic_path(path) as tmp:
         f.write(table, tmp)
     return Path(path)
+
+
+def write_tables(tables: Iterable[pa.Table], path, fmt: str | None = None, metadata: dict | None = None) -> int:
+    """Writes ``tables`` (one schema) one after another into one file at ``path``, atomically.
+
+    Memory stays that of one table; returns the number of rows written.
+    """
+    f = format_for(path, fmt)
+    rows, writer = 0, None
+    with atomic_path(path) as tmp:
+        try:
+            for t in tables:
+                if writer is None:
+                    schema = t.schema
+                    if metadata is not None and f.metadata:
+                        schema = schema.with_metadata({**(schema.metadata or {}), META_KEY: json.dumps(metadata)})
+                    writer = f.writer(str(tmp), schema)
+                writer.write_table(t.replace_schema_metadata(schema.metadata))
+                rows += t.num_rows
+        finally:
+            if writer is not None:
+                writer.close()
+        if writer is None:
+            raise TableError(f"{path}: no rows to write")
+    return rows
 
 
 def read_table(path) -> tuple[pa.Table, dict | None]:

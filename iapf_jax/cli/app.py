@@ -1,0 +1,43 @@
+"""The ``iapf`` parser and :func:`main`: every verb of :data:`VERBS`, errors as one line and an exit status."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from . import plot, reproduce, run, sweep, tune
+from .common import USER_ERRORS, Parser, set_xla_flags
+
+VERBS = (run, reproduce, sweep, plot, tune)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``iapf`` parser with every verb of :data:`VERBS`."""
+    parser = Parser(prog="iapf", description="The Improved APF path planner (JAX).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for verb in VERBS:
+        verb.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``iapf`` console script; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        set_xla_flags(getattr(args, "precision", None))
+        return args.func(args)
+    except USER_ERRORS as err:
+        print(f"iapf: error: {err}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # a closed stdout (`iapf ... | head`): what was asked for is done
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that Python's final flush does not complain
+        return 0
+    except OSError as err:  # an output path that cannot be written, found only when writing
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"iapf: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("iapf: interrupted", file=sys.stderr)
+        return 130
