@@ -506,5 +506,8 @@ def record_rows(problem: Problem, values: Columns, options: Options, dtype) -> R
     if not 0 < k <= MAX_RECORD_ROWS:
         raise SweepError(f"record between 1 and {MAX_RECORD_ROWS} rows at once, got {k}")
     starts, params, env = batch_inputs(problem, values, dtype)
-    res = plan_batch(starts, params, env, dataclasses.replace(options, record=True))
+    # buffers sized to the longest of these runs, not to max_steps (see planner.plan_path)
+    first = plan_batch(starts, params, env, dataclasses.replace(options, record=False))
+    longest = max(int(np.max(np.asarray(first.steps))), 1)
+    res = plan_batch(starts, params, env, dataclasses.replace(options, record=True, max_steps=longest))
     return jax.tree.map(np.asarray, res)

@@ -4,6 +4,7 @@ import json
 import math
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pyarrow.parquet as pq
@@ -388,3 +389,44 @@ def test_sigint_ends_the_command_with_one_line_and_130(tmp_path, delay):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err == "iapf: interrupted\n", (proc.returncode, err)
     assert not out.exists()
+
+
+def test_a_second_sweep_into_the_same_parts_is_refused_while_the_first_lives(tmp_path, capsys):
+    import os
+
+    out = tmp_path / "out.parquet"
+    parts = Path(str(out) + ".parts")
+    parts.mkdir()
+    (parts / "manifest.json").write_text("{}")
+    (parts / "lock").write_text(str(os.getppid()))  # a live process holds it
+    err = _one_line(capsys, _sweep(out, "--resume"))
+    assert "another sweep" in err and str(os.getppid()) in err
+    (parts / "lock").write_text("999999999")  # a killed one: taken over
+    assert main(_sweep(out, "--resume")) == 0 and out.exists()
+
+
+def test_a_closed_stdout_ends_quietly_with_0(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "iapf_jax.cli", "run", E1, E1, E1, "--json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    proc.stdout.close()  # `| head` that has read enough
+    with proc.stderr:
+        err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0 and err == "", err
+
+
+def test_tune_record_has_no_infinity_without_obstacles():
+    from iapf_jax.cli.common import dumps
+    from iapf_jax.cli.tune import _side
+
+    res = ia.Result(
+        status=np.asarray([1, 1]), steps=np.asarray([10, 12]), e_rg=np.asarray([0.0, 0.0]),
+        d_trav=np.asarray([0.1, 0.12]), min_clearance=np.asarray([np.inf, np.inf]), final=np.zeros((2, 2)),
+    )  # fmt: skip
+    for n in (1, 2):
+        side = _side(jax.tree.map(lambda x, n=n: x[:n], res), ia.Params(), ("xi",), n)
+        assert _strict_json(dumps(side))["min_clearance"] is None

@@ -48,15 +48,14 @@ def remove_stale_temporaries(folder, target=None) -> int:
     removed = 0
     for tmp in folder.glob(pattern):
         pid = tmp.name.rpartition(".tmp-")[2].split(".")[0]
-        if tmp.is_file() and not (pid.isdigit() and _alive(int(pid))):
+        if tmp.is_file() and not (pid.isdigit() and int(pid) != os.getpid() and process_alive(int(pid))):
             tmp.unlink(missing_ok=True)
             removed += 1
     return removed
 
 
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # this process writes nothing while it cleans up
+def process_alive(pid: int) -> bool:
+    """Whether a process with this pid exists (on this machine)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -23,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..sweep import METRICS, Chunk, Columns
-from .atomic import atomic_write_bytes, remove_stale_temporaries
+from .atomic import atomic_write_bytes, process_alive, remove_stale_temporaries
 from .tables import column, columns_to_table, write_tables
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
@@ -83,9 +84,24 @@ class SweepStore:
                         f"resume: the sweep in {self.parts} differs in {key!r}; delete it or rerun it as it was"
                     )
         self.parts.mkdir(parents=True, exist_ok=True)
+        self._lock()
         remove_stale_temporaries(self.parts)
         remove_stale_temporaries(self.out.parent, self.out)
         atomic_write_bytes(mpath, json.dumps(self.manifest, indent=1).encode())
+
+    def _lock(self) -> None:
+        """Claims the parts folder for this process (``lock`` holds its pid); one writer at a time.
+
+        A lock left by a process that is gone (killed) is taken over.
+        """
+        lock = self.parts / "lock"
+        try:
+            other = int(lock.read_text().strip() or 0)
+        except (OSError, ValueError):
+            other = 0
+        if other and other != os.getpid() and process_alive(other):
+            raise StoreError(f"{self.parts}: another sweep (pid {other}) is writing it; wait for it or stop it")
+        atomic_write_bytes(lock, str(os.getpid()).encode())
 
     def part(self, ch: Chunk) -> Path:
         """The part file of chunk ``ch``."""
