@@ -38,3 +38,26 @@ def paper_runs64():
 def paper_runs32():
     """E1-E6 in float32, as :func:`paper_runs64`."""
     return _paper_runs(jnp.float32)
+
+
+@pytest.fixture
+def interrupt_sweep(monkeypatch):
+    """``interrupt_sweep(n)``: the next sweeps raise KeyboardInterrupt after their n-th chunk; ``()`` undoes it."""
+    from iapf_jax import sweep as sw
+
+    real = sw.iter_chunks
+
+    def arm(n=None):
+        if n is None:
+            monkeypatch.setattr(sw, "iter_chunks", real)
+            return
+
+        def killed(*a, **k):
+            for i, item in enumerate(real(*a, **k)):
+                if i == n:
+                    raise KeyboardInterrupt
+                yield item
+
+        monkeypatch.setattr(sw, "iter_chunks", killed)
+
+    return arm

@@ -179,23 +179,14 @@ def _sweep(out, *extra):
             "--no-progress", "--out", str(out), *extra]  # fmt: skip
 
 
-def test_damaged_parts_are_run_again_on_resume(tmp_path, capsys, monkeypatch):
+def test_damaged_parts_are_run_again_on_resume(tmp_path, capsys, interrupt_sweep):
     ref = tmp_path / "ref.parquet"
     assert main(_sweep(ref)) == 0
-    from iapf_jax import sweep as sw
-
-    real = sw.iter_chunks
-
-    def killed(*a, **k):
-        for i, item in enumerate(real(*a, **k)):
-            if i == 2:
-                raise KeyboardInterrupt
-            yield item
 
     out = tmp_path / "out.parquet"
-    monkeypatch.setattr(sw, "iter_chunks", killed)
+    interrupt_sweep(2)
     assert main(_sweep(out)) == 130
-    monkeypatch.setattr(sw, "iter_chunks", real)
+    interrupt_sweep()
     parts = Path(str(out) + ".parts")
     first, second = sorted(parts.glob("chunk-*.parquet"))
     first.write_bytes(b"")  # 0 bytes
@@ -229,24 +220,15 @@ def test_resume_of_a_finished_sweep_does_not_recompute(tmp_path, capsys, monkeyp
     assert main(["sweep", E1, "--set", "xi=0.2", "--out", str(out), "--resume"]) == 2
 
 
-def test_resume_accepts_the_same_path_spelled_differently(tmp_path, capsys, monkeypatch):
+def test_resume_accepts_the_same_path_spelled_differently(tmp_path, capsys, monkeypatch, interrupt_sweep):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "cfg").mkdir()
     (tmp_path / "cfg" / "x.toml").write_text(Path(E1).read_text())
-    from iapf_jax import sweep as sw
-
-    real = sw.iter_chunks
-
-    def killed(*a, **k):
-        for i, item in enumerate(real(*a, **k)):
-            if i == 1:
-                raise KeyboardInterrupt
-            yield item
 
     argv = ["sweep", "--set", "xi=0.15,0.3", "--max-steps", "100", "--chunk", "1", "--out", "o.parquet"]
-    monkeypatch.setattr(sw, "iter_chunks", killed)
+    interrupt_sweep(1)
     assert main([*argv[:1], "./cfg/x.toml", *argv[1:]]) == 130
-    monkeypatch.setattr(sw, "iter_chunks", real)
+    interrupt_sweep()
     assert main([*argv[:1], "cfg/x.toml", *argv[1:], "--resume"]) == 0
 
 

@@ -228,19 +228,11 @@ def test_cli_sweep_prints_a_summary(tmp_path, capsys):
     assert "runs: 12" in out and "success rate:" in out and "D_trav of reached runs" in out
 
 
-def test_killed_sweep_leaves_parts_and_resumes_to_the_same_table(ref, tmp_path, capsys, monkeypatch):
-    real = sw.iter_chunks
-
-    def killed(*a, **k):
-        for i, item in enumerate(real(*a, **k)):
-            if i == 2:
-                raise KeyboardInterrupt
-            yield item
-
-    monkeypatch.setattr(sw, "iter_chunks", killed)
+def test_killed_sweep_leaves_parts_and_resumes_to_the_same_table(ref, tmp_path, capsys, interrupt_sweep):
+    interrupt_sweep(2)
     out = tmp_path / "out.parquet"
     assert main(_sweep_argv(out)) == 130
-    monkeypatch.setattr(sw, "iter_chunks", real)
+    interrupt_sweep()
     parts = Path(str(out) + ".parts")
     assert not out.exists() and len(list(parts.glob("chunk-*.parquet"))) == 2
     capsys.readouterr()
