@@ -361,11 +361,12 @@ def test_sigint_ends_the_command_with_one_line_and_130(tmp_path, delay):
     out = tmp_path / "s.parquet"
     argv = [sys.executable, "-m", "iapf_jax.cli", "sweep", str(CFG / "e6.toml"), "--set", "xi=0.1:0.3:3000",
             "--chunk", "256", "--no-progress", "--out", str(out)]  # fmt: skip
-    # started with SIGINT ignored, as a background job of a shell script would be
-    proc = subprocess.Popen(
-        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
-    )  # fmt: skip
+    # started with SIGINT ignored (inherited through exec), as a background job of a shell script is
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
