@@ -13,7 +13,7 @@ Layers (imports go one way): the numerical core (``types``, ``potentials``,
 import importlib
 from typing import TYPE_CHECKING
 
-__version__ = "0.2.0"
+from ._version import __version__ as __version__
 
 # The public names and the module of each. They load on first use (PEP 562), so
 # `import iapf_jax` is cheap and the `iapf` command can set up its signal
@@ -30,6 +30,7 @@ _EXPORTS = {
     "problem_from_dict": ".io.config",
     "read_table": ".io.tables",
     "write_table": ".io.tables",
+    "enable_compilation_cache": ".io.cache",
     "checkpoint_block": ".loops",
     "Metrics": ".metrics",
     "Smoothing": ".metrics",
@@ -99,6 +100,7 @@ if TYPE_CHECKING:
     from .io.config import problem_from_dict as problem_from_dict
     from .io.tables import read_table as read_table
     from .io.tables import write_table as write_table
+    from .io.cache import enable_compilation_cache as enable_compilation_cache
     from .loops import checkpoint_block as checkpoint_block
     from .metrics import Metrics as Metrics
     from .metrics import Smoothing as Smoothing

@@ -346,10 +346,11 @@ def run_chunk(problem: Problem, spec: SweepSpec, lo: int, hi: int, chunk: int, o
     if not 0 < n <= chunk:
         raise ValueError(f"rows {lo}:{hi} do not fit a chunk of {chunk}")
     values = spec.rows(lo, hi)
-    # Pad by repeating the last row: a valid run, so the padding cannot fail.
+    # Pad to the chunk (one compiled shape) by repeating the last row; the padding is
+    # never run (plan_batch's ``valid``), so a short chunk costs its own runs only.
     padded = {k: np.concatenate([v, np.repeat(v[-1:], chunk - n)]) for k, v in values.items()}
     starts, params, env = batch_inputs(problem, padded, dtype)
-    res = plan_batch(starts, params, env, dataclasses.replace(options, record=False))
+    res = plan_batch(starts, params, env, dataclasses.replace(options, record=False), valid=n)
     res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
     cols = dict(values)
     cols.update(

@@ -11,6 +11,8 @@ import os
 # starts its backend.
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2 --xla_cpu_max_isa=AVX")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The CLI caches compiled programs on disk by default; tests must not write to the home folder.
+os.environ["IAPF_NO_CACHE"] = "1"
 
 import jax  # noqa: E402
 

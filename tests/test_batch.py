@@ -206,3 +206,23 @@ def test_auto_segment_invariants():
     segs = [auto_segment(m) for m in (1, 2, 10, 100, 300, 1000, 5000, 10**6)]
     assert all(16 <= s <= 64 and s & (s - 1) == 0 for s in segs)
     assert segs == sorted(segs) and segs[0] < segs[-1]
+
+
+@pytest.mark.parametrize("devices", [1, 2])
+@pytest.mark.parametrize("engine", ["pool", "vmap"])
+def test_valid_plans_the_leading_rows_only(devices, engine):
+    """Rows from ``valid`` on are padding: not run, RUNNING with 0 steps; the others as in a full batch."""
+    starts, params, env = _problem(150, jnp.float64, seed=3)
+    devs = tuple(jax.devices()[:devices])
+    full = plan_batch(starts, params, env, OPTS, engine=engine, devices=devs)
+    for valid in (0, 1, 37, 150):
+        res, stats = plan_batch_stats(starts, params, env, OPTS, engine=engine, devices=devs, valid=valid)
+        pad = np.arange(150) >= valid
+        assert np.all(np.asarray(res.status)[pad] == Status.RUNNING) and np.all(np.asarray(res.steps)[pad] == 0)
+        for k in FIELDS:
+            np.testing.assert_array_equal(np.asarray(getattr(res, k))[~pad], np.asarray(getattr(full, k))[~pad])
+        if engine == "pool":  # padding is never started: the work follows the valid rows, not the batch
+            useful = int(np.asarray(full.steps)[~pad].sum())
+            executed = int((np.asarray(stats.iterations, np.int64) * np.asarray(stats.lanes, np.int64)).sum())
+            one_segment = auto_segment(OPTS.max_steps) * 150  # the pool's granularity: a segment at full width
+            assert executed <= 2 * useful + one_segment, (valid, executed, useful)

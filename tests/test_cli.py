@@ -1,6 +1,7 @@
 """The ``iapf`` command line: run and reproduce, output formats, exit codes."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -142,3 +143,20 @@ def test_bad_output_paths_and_starts_fail_before_any_work(tmp_path, capsys, argv
     out, err = capsys.readouterr()
     assert err.count("\n") == 1 and words in err, err
     assert not list(tmp_path.glob("*.parts"))
+
+
+def test_compilation_cache_is_written_and_can_be_switched_off(tmp_path):
+    """`iapf` keeps compiled programs in $IAPF_CACHE_DIR (one folder per JAX/jaxlib/iapf version); --no-cache not."""
+    env = {k: v for k, v in os.environ.items() if k != "IAPF_NO_CACHE"}
+    env["IAPF_CACHE_DIR"] = str(tmp_path / "cache")
+    argv = [sys.executable, "-m", "iapf_jax.cli", "run", str(CFG / "e1.toml"), "--json"]
+    off = subprocess.run([*argv, "--no-cache"], env=env, capture_output=True, text=True)
+    assert off.returncode == 0 and not (tmp_path / "cache").exists()
+    first = subprocess.run(argv, env=env, capture_output=True, text=True)
+    (folder,) = (tmp_path / "cache").iterdir()
+    assert first.returncode == 0 and folder.name.startswith("jax-") and "-iapf-" in folder.name
+    entries = sorted(p.name for p in folder.iterdir())
+    assert entries, "nothing cached"
+    second = subprocess.run(argv, env=env, capture_output=True, text=True)
+    assert second.returncode == 0 and second.stdout == first.stdout == off.stdout
+    assert sorted(p.name for p in folder.iterdir()) == entries  # the same programs: read, not written again

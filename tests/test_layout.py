@@ -14,7 +14,7 @@ PKG = Path(__file__).resolve().parents[1] / "iapf_jax"
 ROOT = PKG.parent
 
 # Layers, lowest first: a module may import its own layer and the layers below.
-CORE = {"types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "tune", "paper"}
+CORE = {"_version", "types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "tune", "paper"}
 LAYER = {"core": 0, "io": 1, "plotting": 1, "cli": 2}
 
 

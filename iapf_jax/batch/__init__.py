@@ -25,7 +25,19 @@ import numpy as np
 
 from ..loops import no_reverse_mode
 from ..planner import Rules, plan
-from ..types import Array, Engine, Env, Options, Params, Result, as_dtype, check_env, check_params, literal_values
+from ..types import (
+    Array,
+    Engine,
+    Env,
+    Options,
+    Params,
+    Result,
+    Status,
+    as_dtype,
+    check_env,
+    check_params,
+    literal_values,
+)
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
 from .pool import batch_axes, pool
@@ -81,6 +93,7 @@ def plan_batch(
     segment: int | None = None,
     devices=None,
     rules: Rules = Rules(),
+    valid=None,
 ) -> Result:
     """Plans B runs at once; run b's result is ``plan(starts[b], params[b], env[b], options)``.
 
@@ -103,12 +116,26 @@ def plan_batch(
       devices: devices to split the batch over; None: all of ``jax.devices()``
         when there are at least 64 runs per device, else one.
       rules: static :class:`~iapf_jax.planner.Rules`.
+      valid: plan only rows ``0 .. valid - 1`` (an int, or a traced () int; None:
+        all B). The other rows are padding: they are not run (the pool never
+        starts them) and come back with status RUNNING and 0 steps. A caller that
+        pads its batches to a few fixed sizes so compiles once per size, and pays
+        for its real runs only.
 
     Returns:
       a :class:`Result` whose leaves have a leading batch axis B.
     """
     return plan_batch_stats(
-        starts, params, env, options, engine=engine, lanes=lanes, segment=segment, devices=devices, rules=rules
+        starts,
+        params,
+        env,
+        options,
+        engine=engine,
+        lanes=lanes,
+        segment=segment,
+        devices=devices,
+        rules=rules,
+        valid=valid,
     )[0]
 
 
@@ -123,6 +150,7 @@ def plan_batch_stats(
     segment: int | None = None,
     devices=None,
     rules: Rules = Rules(),
+    valid=None,
 ) -> tuple[Result, BatchStats]:
     """:func:`plan_batch`, also returning the :class:`BatchStats` of the work done.
 
@@ -140,12 +168,14 @@ def plan_batch_stats(
     devs = tuple(jax.devices()) if devices is None else tuple(devices)
     if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
         devs = devs[:1]
-    return _plan_batch_stats(starts, params, env, options, engine, lanes, segment, devs, rules)
+    valid = jnp.asarray(b if valid is None else valid, jnp.int32)
+    return _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules)
 
 
-@functools.partial(jax.jit, static_argnums=(3, 4, 5, 6, 7, 8))
-def _plan_batch_stats(starts, params, env, options, engine, lanes, segment, devs, rules):
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
+def _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules):
     b = starts.shape[0]
+    valid = jnp.clip(valid, 0, b)
     starts, params, env = as_dtype(starts, params, env)  # the dtype rule of plan
     # The pool is a while loop (forward mode only); record buffers and the
     # reverse-mode loop kinds of ``Options.loop`` go through plain vmap(plan).
@@ -153,11 +183,19 @@ def _plan_batch_stats(starts, params, env, options, engine, lanes, segment, devs
         p_axes, e_axes = batch_axes(params, env)
         res = jax.vmap(lambda s, p, e: plan(s, p, e, options, rules), in_axes=(0, p_axes, e_axes))(starts, params, env)
         it = (jnp.max(res.steps, initial=-1) + 1).reshape(1, 1)
-        return res, BatchStats(iterations=it, lanes=jnp.full((1, 1), b, jnp.int32))
+        return _unstarted(res, valid), BatchStats(iterations=it, lanes=jnp.full((1, 1), b, jnp.int32))
     if len(devs) == 1:
-        res, it, widths = pool(starts, params, env, jnp.asarray(b, jnp.int32), options, rules, lanes, segment)
+        res, it, widths = pool(starts, params, env, valid, options, rules, lanes, segment)
         stats = BatchStats(iterations=it[None], lanes=jnp.asarray([widths], jnp.int32))
     else:
-        res, it, width = sharded_pool(starts, params, env, options, rules, lanes, segment, devs)
+        res, it, width = sharded_pool(starts, params, env, valid, options, rules, lanes, segment, devs)
         stats = BatchStats(iterations=it, lanes=width)
-    return no_reverse_mode(res), stats
+    return no_reverse_mode(_unstarted(res, valid)), stats
+
+
+def _unstarted(res: Result, valid) -> Result:
+    """Rows from ``valid`` on, as padding: status RUNNING and 0 steps, whatever the engine left there."""
+    pad = jnp.arange(res.status.shape[0], dtype=jnp.int32) >= valid
+    return res._replace(
+        status=jnp.where(pad, jnp.int32(Status.RUNNING), res.status), steps=jnp.where(pad, 0, res.steps)
+    )

@@ -26,8 +26,14 @@ def undeal(x: Array, b: int) -> Array:
     return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])[:b]
 
 
-def sharded_pool(starts, params: Params, env: Env, options: Options, rules: Rules, lanes: int, segment: int, devs):
-    """:func:`pool` on each of the devices ``devs``; returns (Result (B, ...), iterations (D, S), widths (D, S))."""
+def sharded_pool(
+    starts, params: Params, env: Env, valid, options: Options, rules: Rules, lanes: int, segment: int, devs
+):
+    """:func:`pool` on each of the devices ``devs`` for the first ``valid`` rows.
+
+    Returns:
+      (Result (B, ...), iterations (D, S), widths (D, S)).
+    """
     d, b = len(devs), starts.shape[0]
     n_loc = -(-b // d)
     mesh = Mesh(np.array(devs), ("runs",))
@@ -35,7 +41,8 @@ def sharded_pool(starts, params: Params, env: Env, options: Options, rules: Rule
     g_b = jnp.ndim(env.goal) == 2
     dealt_p = Params(*(deal(x, d, n_loc) if bx else x for x, bx in zip(params, p_b)))
     goal = deal(env.goal, d, n_loc) if g_b else env.goal
-    n_valid = jnp.asarray([len(range(i, b, d)) for i in range(d)], jnp.int32)
+    # device i holds rows i, i + d, ...: those below ``valid`` are (valid - i + d - 1) // d of them
+    n_valid = jnp.maximum((valid - jnp.arange(d, dtype=jnp.int32) + d - 1) // d, 0).astype(jnp.int32)
 
     def spec(batched):
         return P("runs") if batched else P()

@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 
+from ..io.cache import cache_disabled, enable_compilation_cache
 from . import plot, reproduce, run, sweep, tune
 from .common import USER_ERRORS, Parser, set_xla_flags
 
@@ -21,11 +22,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def use_cache() -> None:
+    """Switches the persistent compilation cache on; a folder that cannot be made is a warning, not an error."""
+    try:
+        enable_compilation_cache()
+    except OSError as err:
+        print(f"iapf: warning: no compilation cache ({err.filename or ''}: {err.strerror or err})", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iapf`` console script; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
         set_xla_flags(getattr(args, "precision", None))
+        if not args.no_cache and not cache_disabled():
+            use_cache()
         return args.func(args)
     except USER_ERRORS as err:
         print(f"iapf: error: {err}", file=sys.stderr)

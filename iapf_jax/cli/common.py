@@ -52,6 +52,15 @@ def add_method(p) -> None:
     p.add_argument("--no-aux", action="store_true", help="switch off the auxiliary force v (eq 18)")
 
 
+def add_cache(p) -> None:
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache ($IAPF_CACHE_DIR, else ~/.cache/iapf-jax; "
+        "IAPF_NO_CACHE=1 also switches it off)",
+    )
+
+
 def add_json(p, what: str = "one JSON object per line") -> None:
     p.add_argument("--json", action="store_true", help=what)
 

@@ -17,12 +17,12 @@ from ..io.store import config_digest
 from ..io.tables import column, read_table
 from ..sweep import AXES, MAX_RECORD_ROWS, record_rows
 from ..types import Options, Status
-from .common import UsageError, check_figure_path, dtype_of, set_precision
+from .common import UsageError, add_cache, check_figure_path, dtype_of, parent, set_precision
 
 
 def add_parser(sub) -> None:
     """Registers ``plot`` on the ``iapf`` subparsers ``sub``."""
-    p = sub.add_parser("plot", help="figures of a sweep's results table")
+    p = sub.add_parser("plot", help="figures of a sweep's results table", parents=[parent(add_cache)])
     p.add_argument("results", metavar="RESULTS", help="a table written by `iapf sweep` (.parquet or .csv)")
     p.add_argument("--kind", choices=["heatmap", "starts", "paths"], default="heatmap")
     p.add_argument("--x", default=None, metavar="AXIS", help="heatmap x axis (starts: default start_x)")

@@ -10,12 +10,12 @@ import numpy as np
 from .. import paper, plotting
 from ..io.atomic import atomic_write_bytes
 from ..io.config import load_paper_problems
-from .common import add_json, add_precision, check_output_path, dtype_of, dumps, parent, set_precision
+from .common import add_cache, add_json, add_precision, check_output_path, dtype_of, dumps, parent, set_precision
 
 
 def add_parser(sub) -> None:
     """Registers ``reproduce`` on the ``iapf`` subparsers ``sub``."""
-    parents = [parent(add_precision, lambda p: add_json(p, "print the table as JSON lines"))]
+    parents = [parent(add_cache, add_precision, lambda p: add_json(p, "print the table as JSON lines"))]
     p = sub.add_parser("reproduce", help="reproduce the paper's Table III and figures", parents=parents)
     p.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the figures go (default: %(default)s)")
     p.add_argument(

@@ -8,7 +8,17 @@ from .. import plotting
 from ..io.config import load_config
 from ..planner import plan, plan_path
 from ..types import Options
-from .common import UsageError, add_json, add_method, add_precision, check_figure_path, dtype_of, format_table, parent
+from .common import (
+    add_cache,
+    UsageError,
+    add_json,
+    add_method,
+    add_precision,
+    check_figure_path,
+    dtype_of,
+    format_table,
+    parent,
+)
 from .common import dumps, result_record, set_precision
 
 _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]
@@ -16,7 +26,9 @@ _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearanc
 
 def add_parser(sub) -> None:
     """Registers ``run`` on the ``iapf`` subparsers ``sub``."""
-    parents = [parent(add_method, add_precision, lambda p: add_json(p, "one JSON object per line per config"))]
+    parents = [
+        parent(add_cache, add_method, add_precision, lambda p: add_json(p, "one JSON object per line per config"))
+    ]
     p = sub.add_parser("run", help="plan the path of each config", parents=parents)
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s)")
     p.add_argument("--plot", metavar="PATH", help="draw the path(s) to PATH (.png, .pdf or .svg)")

@@ -16,12 +16,12 @@ from ..io.config import load_config
 from ..io.store import SweepStore, config_digest
 from ..io.tables import FORMATS, TableError, column, format_for, read_table
 from ..types import MAX_STEPS_LIMIT, Options, Status
-from .common import UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
+from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
 
 def add_parser(sub) -> None:
     """Registers ``sweep`` on the ``iapf`` subparsers ``sub``."""
-    parents = [parent(add_method, lambda p: add_precision(p, "float32"))]
+    parents = [parent(add_cache, add_method, lambda p: add_precision(p, "float32"))]
     p = sub.add_parser("sweep", help="run a batched parameter sweep to a parquet/CSV table", parents=parents)
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s); each is swept")
     p.add_argument(

@@ -10,7 +10,17 @@ import numpy as np
 from ..io.config import check_start, load_config
 from ..tune import DEFAULT_LEARNING_RATE, tune
 from ..types import GAINS, Status
-from .common import UsageError, add_json, add_precision, dtype_of, dumps, finite_or_none, format_table, parent
+from .common import (
+    add_cache,
+    UsageError,
+    add_json,
+    add_precision,
+    dtype_of,
+    dumps,
+    finite_or_none,
+    format_table,
+    parent,
+)
 from .common import set_precision
 
 
@@ -129,7 +139,7 @@ def main(args) -> int:
 
 def add_parser(sub) -> None:
     """Registers ``tune`` on the ``iapf`` subparsers ``sub``."""
-    parents = [parent(add_precision, lambda p: add_json(p, "print one JSON object with before and after"))]
+    parents = [parent(add_cache, add_precision, lambda p: add_json(p, "print one JSON object with before and after"))]
     p = sub.add_parser("tune", help="tune gains by gradient descent for shorter safe paths", parents=parents)
     p.add_argument("config", metavar="CONFIG", help="TOML config file")
     p.add_argument(
