@@ -467,15 +467,17 @@ def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:
       min, median, max} or None}`` (``d_trav`` None when no run reached).
     """
     status = np.asarray(status)
-    if status.dtype.kind in "iu":
-        status = status_labels(status)
-    d_trav = np.asarray(d_trav, np.float64)
+    if status.dtype.kind not in "iu":  # labels -> codes (-1: unknown), so that memory stays 1 byte a row
+        labels = status
+        status = np.full(len(labels), -1, np.int8)
+        for s in Status:
+            status[labels == s.label] = s
     n = len(status)
-    counts = {label: int(np.sum(status == label)) for label in Status.labels()}
-    reached = status == Status.REACHED.label
+    counts = {s.label: int(np.count_nonzero(status == s)) for s in Status}
+    reached = status == Status.REACHED
     stats = None
     if reached.any():
-        d = d_trav[reached]
+        d = np.asarray(d_trav)[reached].astype(np.float64)
         stats = {
             "mean": float(d.mean()),
             "std": float(d.std()),

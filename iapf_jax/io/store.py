@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 
 from ..sweep import METRICS, Chunk, Columns
 from .atomic import atomic_write_bytes, process_alive, remove_stale_temporaries
-from .tables import column, columns_to_table, write_tables
+from .tables import columns_to_table, status_codes, write_tables
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
 _DIGEST_KEY = b"iapf_manifest_sha256"
@@ -151,7 +151,7 @@ class SweepStore:
         """Streams every chunk's part into ``out`` (the manifest as metadata), removes the parts.
 
         Returns:
-          (status labels, d_trav) of every row, for a summary.
+          (status codes int8, d_trav) of every row, for a summary (5 bytes a row).
         """
         status, d_trav = [], []
 
@@ -159,8 +159,8 @@ class SweepStore:
             for ch in chunks:
                 t = pq.read_table(self.part(ch))
                 t = t.replace_schema_metadata({k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY})
-                status.append(column(t, "status"))
-                d_trav.append(column(t, "d_trav"))
+                status.append(status_codes(t.column("status")))
+                d_trav.append(t.column("d_trav").to_numpy())
                 yield t
 
         write_tables(tables(), self.out, fmt, metadata=self.manifest)

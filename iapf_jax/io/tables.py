@@ -102,6 +102,16 @@ def status_array(status) -> pa.DictionaryArray:
     return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), labels)
 
 
+def status_codes(col) -> np.ndarray:
+    """(R,) int8 :class:`Status` codes of a ``status`` column (dictionary-encoded, strings or ints)."""
+    if pa.types.is_integer(col.type):
+        return col.to_numpy().astype(np.int8)
+    if pa.types.is_dictionary(col.type):
+        col = pc.cast(col, pa.string())
+    codes = pc.index_in(col, value_set=pa.array(Status.labels())).to_numpy(zero_copy_only=False)
+    return np.where(np.isnan(codes.astype(float)), -1, codes).astype(np.int8)
+
+
 def columns_to_table(cols: dict[str, np.ndarray]) -> pa.Table:
     """An Arrow table of a sweep's columns (``config`` as strings, ``status`` dictionary-encoded)."""
     arrays = {}
