@@ -57,10 +57,15 @@ def config(env_name: str, dtype) -> Any:
 
 @dataclasses.dataclass
 class Runner:
-    """One implementation ready to run one workload: ``run()`` returns its result."""
+    """One implementation ready to run one workload: ``run()`` returns its result.
+
+    ``compile_s`` is the whole ahead-of-time cost; for JAX, ``lower_s`` is its
+    tracing and lowering part (the rest is XLA's compile).
+    """
 
     compile_s: float
     run: Callable[[], Any]
+    lower_s: float = 0.0
 
 
 @dataclasses.dataclass
@@ -68,6 +73,7 @@ class Timing:
     compile_s: float
     times: list[float]
     result: Any  # the warm-up call's result (the one to check)
+    lower_s: float = 0.0
 
     @property
     def median_s(self) -> float:
@@ -96,7 +102,7 @@ def measure(
         t = time.perf_counter()
         res = jax.block_until_ready(r.run())
         dt = time.perf_counter() - t
-        out[name] = Timing(r.compile_s, [dt] if dt > budget_s / 2 else [], res)
+        out[name] = Timing(r.compile_s, [dt] if dt > budget_s / 2 else [], res, r.lower_s)
     quick = {name for name, t in out.items() if not t.times}
     for rep in range(max(repeats, rounds or repeats)):
         for name, r in runners.items():
@@ -115,9 +121,11 @@ def jax_runner(fn, args: tuple, post: Callable[[Any], Any] = lambda x: x, **stat
     ``static``: ``fn``'s static keyword arguments (for plan_batch: options, engine, lanes, ...).
     """
     t = time.perf_counter()
-    compiled = jax.jit(fn, static_argnames=tuple(static)).lower(*args, **static).compile()
+    lowered = jax.jit(fn, static_argnames=tuple(static)).lower(*args, **static)
+    lower_s = time.perf_counter() - t
+    compiled = lowered.compile()
     compile_s = time.perf_counter() - t
-    return Runner(compile_s, lambda: post(jax.block_until_ready(compiled(*args))))
+    return Runner(compile_s, lambda: post(jax.block_until_ready(compiled(*args))), lower_s)
 
 
 # ---------------------------------------------------------------- workload and runners

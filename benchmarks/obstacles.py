@@ -47,6 +47,7 @@ def study(counts, batch: int, steps: int, repeats: int) -> list[dict]:
                     "ns_per_step": ns,
                     "ns_per_step_obstacle": ns / n_obs,
                     "compile_s": t.compile_s,
+                    "lower_s": t.lower_s,
                 }
             )
             log(

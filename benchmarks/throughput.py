@@ -84,6 +84,7 @@ def measure_point(env_name, dtype, batch, steps, impls, repeats, budget_s, round
                 "dtype": dtype,
                 "steps_per_s": sps,
                 "compile_s": t.compile_s,
+                "lower_s": t.lower_s,
                 "max_steps": steps,
                 "useful_steps": useful,
                 "median_s": med,
