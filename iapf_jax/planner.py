@@ -218,7 +218,8 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         dgoal = pot.norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
         trapped = check_trap & (pot.norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
-        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx) & jnp.isfinite(fynew)
+        # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf))
+        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew)
         status = jnp.where(running, stop_status(st.steps, dgoal, clear, trapped, finite, params, options), st.status)
         move = status == Status.RUNNING
         hx, hy = rules.heading(fx, fynew)

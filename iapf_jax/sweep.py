@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from .batch import plan_batch
-from .types import GAINS, Options, Params, Problem, Result, Status, finite_in, param_bound_error
+from .types import GAINS, POSITIVE, Options, Params, Problem, Result, Status, finite_in, param_bound_error
 
 Columns = dict[str, np.ndarray]
 
@@ -40,8 +40,10 @@ METRICS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final_x", "fin
 MAX_RECORD_ROWS = 64
 # Random samples are drawn in blocks of this many, each from its own seed (see SweepSpec).
 RANDOM_BLOCK = 65536
-# Default limit of runs in one sweep (runs_sweep(max_runs=...), iapf sweep --max-runs).
+# Default limit of runs in one sweep (run_sweep(max_runs=...), iapf sweep --max-runs).
 MAX_RUNS = 10**9
+# Most values of one grid axis (a larger study samples: Random axes draw lazily).
+MAX_GRID_VALUES = 10**6
 
 
 class SweepError(ValueError):
@@ -138,6 +140,8 @@ def parse_set(text: str) -> Grid:
             raise SweepError(f"{text!r}: NUM is not an integer: {parts[2]!r}") from None
         if num < 1:
             raise SweepError(f"{text!r}: NUM must be >= 1, got {num}")
+        if num > MAX_GRID_VALUES:
+            raise SweepError(f"{text!r}: NUM {num} is over {MAX_GRID_VALUES:,} values; use a random axis instead")
         if lo > hi:
             raise SweepError(f"{text!r}: reversed range (START {lo} > STOP {hi})")
         if lo == hi and num > 1:
@@ -210,13 +214,16 @@ class SweepSpec:
                 raise SweepError(f"{name} must be an integer >= 0, got {v!r}")
 
     def check_precision(self, dtype) -> None:
-        """SweepError if a grid value or a random bound is not finite in ``dtype`` (1e39 in float32)."""
+        """SweepError if a grid value or a random bound is not finite in ``dtype`` (1e39 in float32),
+        or a value that must be > 0 (``POSITIVE``) rounds to 0 there."""
         dtype = np.dtype(dtype)
         values = [(a.name, v) for a in self.axes for v in a.values]
         values += [(a.name, v) for a in self.random for v in (a.lo, a.hi)]
         for name, v in values:
             if not finite_in(v, dtype):
                 raise SweepError(f"{name}: {v:g} overflows {dtype.name} (largest {float(np.finfo(dtype).max):.3g})")
+            if name in POSITIVE and dtype.type(v) == 0:
+                raise SweepError(f"{name}: {v:g} rounds to 0 in {dtype.name}, and {name} must be > 0")
 
     def check_runs(self, n_problems: int, max_runs: int) -> None:
         """SweepError if the sweep has more than ``max_runs`` runs over ``n_problems`` problems."""
@@ -347,7 +354,7 @@ def run_chunk(problem: Problem, spec: SweepSpec, lo: int, hi: int, chunk: int, o
         raise ValueError(f"rows {lo}:{hi} do not fit a chunk of {chunk}")
     values = spec.rows(lo, hi)
     # Pad to the chunk (one compiled shape) by repeating the last row; the padding is
-    # never run (plan_batch's ``valid``), so a short chunk costs its own runs only.
+    # never run by the pool engine (plan_batch's ``valid``): a short chunk costs its own runs only.
     padded = {k: np.concatenate([v, np.repeat(v[-1:], chunk - n)]) for k, v in values.items()}
     starts, params, env = batch_inputs(problem, padded, dtype)
     res = plan_batch(starts, params, env, dataclasses.replace(options, record=False), valid=n)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import numbers
 from typing import Any, Literal, NamedTuple, Optional
 
 import jax
@@ -305,15 +306,17 @@ class Options:
             raise ValueError(f"method must be a method name, got {self.method!r}")
         for name in ("max_steps", "trap_window"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
                 raise ValueError(f"{name} must be an integer, got {type(v).__name__} {v!r}")
+            object.__setattr__(self, name, int(v))  # a NumPy integer too, as a plain (hashable, equal) int
         if not 1 <= self.max_steps <= MAX_STEPS_LIMIT:
             raise ValueError(f"max_steps must be in 1..{MAX_STEPS_LIMIT} (an int32 step count), got {self.max_steps}")
         if self.trap_window < 1:
             raise ValueError(f"trap_window must be >= 1, got {self.trap_window}")
         tr = self.trap_ratio
-        if isinstance(tr, bool) or not isinstance(tr, (int, float)) or not math.isfinite(tr) or tr < 0:
+        if isinstance(tr, (bool, np.bool_)) or not isinstance(tr, numbers.Real) or not math.isfinite(tr) or tr < 0:
             raise ValueError(f"trap_ratio must be a finite number >= 0, got {tr!r}")
+        object.__setattr__(self, "trap_ratio", float(tr))
         for name in ("aux", "record"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

@@ -85,6 +85,13 @@ def test_imports_go_one_way_and_nothing_imports_cli():
     assert not bad, "\n".join(bad)
 
 
+def test_the_lazy_public_surface_never_points_at_cli():
+    import iapf_jax
+
+    assert not [m for m in iapf_jax._EXPORTS.values() if m.startswith(".cli")]
+    assert set(iapf_jax.__all__) == set(iapf_jax._EXPORTS)
+
+
 def test_the_checker_sees_a_wrong_import(tmp_path):
     # the test above must be able to fail: a core module that imports cli is caught
     fake = tmp_path / "iapf_jax"

@@ -57,7 +57,7 @@ def test_tapf_and_no_v_trapped_everywhere(paper_runs):
             assert float(res.e_rg) > 1.0, (prob.name, label)  # stuck far from the goal
 
 
-def test_no_v_stalls_where_errata_says(paper_runs):
+def test_no_v_stalls_where_the_reading_says(paper_runs):
     _, problems, runs = paper_runs
     for prob, run in zip(problems, runs):
         res = run["I-APF (no v)"]

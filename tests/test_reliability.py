@@ -375,16 +375,18 @@ def test_sigint_ends_the_command_with_one_line_and_130(tmp_path, delay):
 
 
 def test_a_second_sweep_into_the_same_parts_is_refused_while_the_first_lives(tmp_path, capsys):
-    import os
+    import fcntl
 
     out = tmp_path / "out.parquet"
     parts = Path(str(out) + ".parts")
     parts.mkdir()
     (parts / "manifest.json").write_text("{}")
-    (parts / "lock").write_text(str(os.getppid()))  # a live process holds it
-    err = _one_line(capsys, _sweep(out, "--resume"))
-    assert "another sweep" in err and str(os.getppid()) in err
-    (parts / "lock").write_text("999999999")  # a killed one: taken over
+    (parts / "lock").write_text("4242")
+    with open(parts / "lock") as held:  # a live writer holds the lock
+        fcntl.flock(held, fcntl.LOCK_EX)
+        err = _one_line(capsys, _sweep(out, "--resume"))
+        assert "another sweep (pid 4242)" in err
+    # released (as the kernel does for a killed writer): the next sweep takes it over
     assert main(_sweep(out, "--resume")) == 0 and out.exists()
 
 
@@ -413,3 +415,69 @@ def test_tune_record_has_no_infinity_without_obstacles():
     for n in (1, 2):
         side = _side(jax.tree.map(lambda x, n=n: x[:n], res), ia.Params(), ("xi",), n)
         assert _strict_json(dumps(side))["min_clearance"] is None
+
+
+# ---------------------------------------------------------------- found by a second read
+
+
+def test_more_refusals_up_front(tmp_path, capsys):
+    out = str(tmp_path / "s.parquet")
+    assert "random axis" in _one_line(capsys, ["sweep", E1, "--set", "xi=0:1:10000000000000", "--out", out])
+    assert "--chunk" in _one_line(capsys, ["sweep", E1, "--set", "xi=0:1:10", "--chunk", str(2**21), "--out", out])
+    many = ["--set", "xi=0:1:1001", "--set", "m=0:1:1000", "--chunk", "1"]
+    assert "chunks" in _one_line(capsys, ["sweep", E1, *many, "--out", out])
+    err = _one_line(capsys, ["run", str(_config(tmp_path, c=1e-50)), "--precision", "float32"])
+    assert "params.c" in err and "rounds to 0" in err
+    missing = tmp_path / "m.toml"
+    missing.write_text("[env]\nstart = [0.0, 5.0]\ngoal = [10.0, 5.0]\nobstacles = []\n")
+    assert f"{missing}: params: missing key" in _one_line(capsys, ["run", str(missing)])
+    assert not Path(out + ".parts").exists()
+
+
+def test_a_force_too_large_to_square_is_invalid(tmp_path, capsys):
+    cfg = tmp_path / "big.toml"
+    cfg.write_text(_config(tmp_path, xi=1e25).read_text().replace("[[5.0, 5.0]]", "[]"))
+    assert main(["run", str(cfg), "--json", "--precision", "float32"]) == 0
+    row = _strict_json(capsys.readouterr().out.strip())
+    assert row["status"] == "invalid" and row["steps"] == 0
+
+
+def test_options_take_numpy_numbers_and_json_takes_numpy_scalars():
+    from iapf_jax.cli.common import dumps
+
+    opts = ia.Options(max_steps=np.int64(10), trap_window=np.int32(5), trap_ratio=np.float32(0.5))
+    assert opts == ia.Options(max_steps=10, trap_window=5, trap_ratio=0.5) and hash(opts) == hash(
+        ia.Options(max_steps=10, trap_window=5, trap_ratio=0.5)
+    )
+    assert _strict_json(dumps({"a": np.float32(1.5), "b": np.int64(3), "c": np.float64("nan"), "d": np.bool_(1)})) == {
+        "a": 1.5, "b": 3, "c": None, "d": True,
+    }  # fmt: skip
+
+
+def test_resume_of_a_finished_csv_says_why_it_cannot(tmp_path, capsys):
+    out = tmp_path / "s.csv"
+    assert main(_sweep(out)) == 0
+    capsys.readouterr()
+    assert "keeps no record" in _one_line(capsys, _sweep(out, "--resume"))
+
+
+def test_resume_accepts_an_absolute_path_for_a_relative_one(tmp_path, capsys, monkeypatch, interrupt_sweep):
+    monkeypatch.chdir(tmp_path)
+    Path("x.toml").write_text(Path(E1).read_text())
+    argv = ["--set", "xi=0.15,0.3", "--max-steps", "100", "--chunk", "1", "--out", "o.parquet", "--no-progress"]
+    interrupt_sweep(1)
+    assert main(["sweep", "x.toml", *argv]) == 130
+    interrupt_sweep()
+    assert main(["sweep", str(tmp_path / "x.toml"), *argv, "--resume"]) == 0
+
+
+def test_plot_refuses_metadata_with_an_unknown_method(tmp_path, capsys):
+    out = tmp_path / "t.parquet"
+    assert main(_sweep(out)) == 0
+    capsys.readouterr()
+    table = pq.read_table(out)
+    meta = json.loads(table.schema.metadata[b"iapf_sweep"])
+    meta["options"][0]["method"] = "nope"
+    bad = tmp_path / "bad.parquet"
+    pq.write_table(table.replace_schema_metadata({b"iapf_sweep": json.dumps(meta).encode()}), bad)
+    assert "malformed" in _one_line(capsys, ["plot", str(bad), "--kind", "paths", "--config", E1, "--rows", "0"])

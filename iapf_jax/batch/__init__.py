@@ -116,11 +116,11 @@ def plan_batch(
       devices: devices to split the batch over; None: all of ``jax.devices()``
         when there are at least 64 runs per device, else one.
       rules: static :class:`~iapf_jax.planner.Rules`.
-      valid: plan only rows ``0 .. valid - 1`` (an int, or a traced () int; None:
-        all B). The other rows are padding: they are not run (the pool never
-        starts them) and come back with status RUNNING and 0 steps. A caller that
-        pads its batches to a few fixed sizes so compiles once per size, and pays
-        for its real runs only.
+      valid: the first ``valid`` rows are real (an int, or a traced () int;
+        None: all B); the others are padding and come back with status RUNNING
+        and 0 steps (their other fields are meaningless). The pool engine never
+        starts them, so a caller that pads its batches to one size compiles once
+        and pays for its real runs only; the ``"vmap"`` engine runs them anyway.
 
     Returns:
       a :class:`Result` whose leaves have a leading batch axis B.

@@ -14,29 +14,42 @@ import importlib
 import os
 import signal
 import sys
+import threading
 
 
-def _interrupted_while_loading(signum, frame) -> None:
-    os.write(2, b"iapf: interrupted\n")
-    os._exit(130)
+def _leave_on_sigint() -> None:
+    """Blocks SIGINT in this thread (and so in every thread started after, XLA's included) and leaves on it.
+
+    A daemon thread waits for the signal with ``sigwait``; it runs even while
+    the main thread is inside a long XLA compile (which holds no GIL), writes
+    one line and ends the process with 130 at once. No KeyboardInterrupt is
+    raised into JAX or a ``__del__`` (where it would print "Exception
+    ignored ..." or race the interpreter's teardown).
+    """
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def wait() -> None:
+        signal.sigwait({signal.SIGINT})
+        os.write(2, b"iapf: interrupted\n")
+        os._exit(130)
+
+    threading.Thread(target=wait, name="iapf-sigint", daemon=True).start()
 
 
 def entry() -> None:
     """The ``iapf`` console script: :func:`main`, with Ctrl-C ending it at once with one line and 130.
 
     SIGINT always interrupts, also when inherited as ignored (a background job
-    of a script). While JAX loads (about a second), it leaves at once; after
-    that it raises KeyboardInterrupt, which :func:`main` turns into one line and
-    130, and the process then leaves without the interpreter's teardown, which
-    can race XLA's compile threads (seen: a segfault after "interrupted"). What
-    a sweep saved is on disk already: each part is written whole.
+    of a script), from the first moment (before JAX loads) to the last. What a
+    sweep saved is on disk already: each part is written whole, and a part
+    being written stays a temporary file that the next run removes.
     """
-    signal.signal(signal.SIGINT, _interrupted_while_loading)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)  # an inherited SIG_IGN would discard it before sigwait sees it
+    _leave_on_sigint()
     from .app import main  # after the handler: this import loads JAX
 
-    signal.signal(signal.SIGINT, signal.default_int_handler)
     code = main()
-    if code == 130:
+    if code == 130:  # a KeyboardInterrupt raised by code, not a signal
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(130)

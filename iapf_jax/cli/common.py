@@ -156,7 +156,11 @@ def finite_or_none(x) -> float | None:
 
 
 def _json_safe(obj):
-    if isinstance(obj, float):
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
         return finite_or_none(obj)
     if isinstance(obj, dict):
         return {k: _json_safe(v) for k, v in obj.items()}

@@ -16,6 +16,7 @@ from ..io.config import load_config
 from ..io.store import config_digest
 from ..io.tables import column, read_table
 from ..sweep import AXES, MAX_RECORD_ROWS, record_rows
+from ..potentials import get_method
 from ..types import Options, Status
 from .common import UsageError, add_cache, check_figure_path, dtype_of, parent, set_precision
 
@@ -95,6 +96,10 @@ def main(args) -> int:
         ux, uy, grid, count = plotting.aggregate(x, y, status, d_trav, steps, "success")
         gx, gy = (a.ravel() for a in np.meshgrid(ux, uy))
         has = count.ravel() > 0
+        if args.config and meta is not None:
+            names = set(table.column("config").to_pylist()) if "config" in table.column_names else set()
+            key = args.config if args.config in names else Path(args.config).stem
+            _check_config_digest(meta, key, args.config)
         env = load_config(args.config, dtype_of("float32")).env if args.config else None
         fig = plotting.starts_figure(gx[has], gy[has], grid.ravel()[has], env, title=Path(args.results).name)
     plotting.save(fig, out)
@@ -119,6 +124,8 @@ def _plot_paths(args, table, meta) -> int:
     out = _fig_path(args, "-paths.png")
     runs = _numeric(table, "run", args.results, "RESULTS needs column")
     precision = meta.get("precision", "float32")
+    if precision not in ("float32", "float64"):
+        raise UsageError(f"malformed sweep metadata (precision {precision!r})")
     set_precision(precision)
     problem = load_config(args.config, dtype_of(precision))
     names = set(table.column("config").to_pylist()) if "config" in table.column_names else set()
@@ -160,7 +167,9 @@ def _options_of(meta: dict, key: str, problem) -> Options:
     try:
         for cfg, opts in zip(meta.get("configs", []), meta.get("options", [])):
             if cfg.get("name") == key:
-                return Options(**{k: v for k, v in opts.items() if k in fields})
+                options = Options(**{k: v for k, v in opts.items() if k in fields})
+                get_method(options.method)
+                return options
     except (AttributeError, TypeError, ValueError) as err:
         raise UsageError(f"malformed sweep metadata (options of {key!r}): {err}") from None
     return Options(max_steps=problem.max_steps)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -17,6 +16,12 @@ from ..io.store import SweepStore, config_digest
 from ..io.tables import FORMATS, TableError, column, format_for, read_table
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
+
+
+# A chunk is one compiled batch: beyond this many rows memory, not speed, grows.
+MAX_CHUNK = 2**20
+# The chunk list (and the parts folder) stays this small: raise --chunk for a bigger sweep.
+MAX_CHUNKS = 10**6
 
 
 def add_parser(sub) -> None:
@@ -128,8 +133,13 @@ def _already_done(out: Path, store: SweepStore) -> int:
     try:
         table, meta = read_table(out)
     except TableError:
-        meta = None
-    if meta != store.manifest:
+        table, meta = None, None
+    if table is not None and meta is None and not FORMATS[format_for(out).name].metadata:
+        raise UsageError(
+            f"--resume: {out} is written, and a {format_for(out).name} table keeps no record of the sweep that "
+            f"wrote it, so it cannot be checked (no {store.parts} to resume); drop --resume to run it again"
+        )
+    if table is None or meta != store.manifest:
         raise UsageError(
             f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "
             "drop --resume to overwrite it"
@@ -151,6 +161,8 @@ def main(args) -> int:
         raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
     if args.max_steps is not None and not 1 <= args.max_steps <= MAX_STEPS_LIMIT:
         raise UsageError(f"--max-steps must be in 1..{MAX_STEPS_LIMIT}, got {args.max_steps}")
+    if args.chunk > MAX_CHUNK:
+        raise UsageError(f"--chunk must be at most {MAX_CHUNK}, got {args.chunk}")
     if args.max_runs < 1:
         raise UsageError(f"--max-runs must be >= 1, got {args.max_runs}")
     spec = _spec(args)
@@ -159,6 +171,9 @@ def main(args) -> int:
     except sw.SweepError as err:
         raise UsageError(f"{err} (--max-runs)" if "limit" in str(err) else str(err)) from None
     chunk = min(args.chunk, max(spec.runs, 1))  # a chunk larger than one problem's runs would only run padding
+    n_chunks = -(-spec.runs // chunk) * len(args.configs)
+    if n_chunks > MAX_CHUNKS:
+        raise UsageError(f"--chunk {chunk} cuts the sweep into {n_chunks:,} chunks (at most {MAX_CHUNKS:,}): raise it")
     dtype = dtype_of(args.precision)
     loaded = [load_config(p, dtype) for p in args.configs]
     names = _names(args.configs, loaded)
@@ -171,7 +186,7 @@ def main(args) -> int:
         {
             "spec": spec.to_json(),
             "configs": [
-                {"path": os.path.normpath(path), "name": n, "sha256": config_digest(path)}
+                {"path": str(Path(path).resolve()), "name": n, "sha256": config_digest(path)}
                 for path, n in zip(args.configs, names)
             ],
             "precision": args.precision,
@@ -183,6 +198,13 @@ def main(args) -> int:
     if args.resume and out.exists() and not store.parts.exists():
         return _already_done(out, store)
     store.open(args.resume)
+    try:
+        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt)
+    finally:
+        store.close()
+
+
+def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str) -> int:
     all_chunks = sw.chunks(spec, len(problems), chunk)
     total = store.manifest["runs"]
     damaged = store.damaged(all_chunks)

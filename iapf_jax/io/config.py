@@ -74,13 +74,16 @@ def _vector(src: str, key: str, value: Any, sizes: tuple[int, ...], dtype=np.flo
 
 
 def _check_keys(src: str, table: str, got: Mapping, required, optional) -> None:
+    def where(k):
+        return f"{table}.{k}" if table else k
+
     for k in got:
         if k not in required and k not in optional:
             allowed = ", ".join(list(required) + list(optional))
-            raise ConfigError(f"{src}: {table}.{k}: unknown key (allowed: {allowed})")
+            raise ConfigError(f"{src}: {where(k)}: unknown key (allowed: {allowed})")
     for k in required:
         if k not in got:
-            raise ConfigError(f"{src}: {table}.{k}: missing key")
+            raise ConfigError(f"{src}: {where(k)}: missing key")
 
 
 def check_start(start, env: Env, source: str, key: str = "env.start") -> None:
@@ -157,6 +160,9 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     if not 0 < max_steps <= MAX_STEPS_LIMIT:
         raise ConfigError(f"{src}: params.max_steps: must be in 1..{MAX_STEPS_LIMIT}, got {_short(max_steps)}")
     vals = {k: _number(src, f"params.{k}", v, dtype) for k, v in p.items()}
+    for k in POSITIVE:
+        if vals[k] > 0 and dtype.type(vals[k]) == 0:
+            raise ConfigError(f"{src}: params.{k}: {vals[k]:g} rounds to 0 in {dtype.name} (it must be > 0)")
     for k in POSITIVE + GAINS:
         why = param_bound_error(k, vals[k])
         if why:
@@ -220,8 +226,11 @@ def config_dir(name: str = "paper"):
     install (``importlib.resources``; ``configs/`` is package data of
     ``iapf_jax.configs``).
     """
-    root = importlib.resources.files("iapf_jax.configs")
-    return Path(str(root.joinpath(name)))
+    try:
+        root = Path(str(importlib.resources.files("iapf_jax.configs")))
+    except ModuleNotFoundError:  # a plain checkout on PYTHONPATH, not installed: the repository's folder
+        root = Path(__file__).resolve().parents[2] / "configs"
+    return root / name
 
 
 def load_paper_problems(config_dir=None, dtype=None) -> list[Problem]:

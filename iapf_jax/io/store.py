@@ -12,6 +12,7 @@ part is missing or damaged, and gives the same table.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -24,7 +25,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..sweep import METRICS, Chunk, Columns
-from .atomic import atomic_write_bytes, process_alive, remove_stale_temporaries
+from .atomic import atomic_write_bytes, remove_stale_temporaries
 from .tables import columns_to_table, status_codes, write_tables
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
@@ -55,6 +56,7 @@ class SweepStore:
         text = json.dumps(self.manifest, sort_keys=True).encode()
         self.digest = hashlib.sha256(text).hexdigest().encode()
         self._checked: dict[int, bool] = {}
+        self._lock_fd: int | None = None
 
     def _part_files(self) -> list[Path]:
         return sorted(self.parts.glob("chunk-*.parquet")) if self.parts.is_dir() else []
@@ -69,6 +71,9 @@ class SweepStore:
         mpath = self.parts / "manifest.json"
         if self.parts.exists() and not self.parts.is_dir():
             raise StoreError(f"{self.parts}: exists and is not a folder; delete it")
+        if self._part_files() or (self.parts / "lock").exists():
+            self.parts.mkdir(parents=True, exist_ok=True)
+            self._lock()  # before reading the manifest: a live writer may be changing it
         if self._part_files():
             if not resume:
                 raise StoreError(f"{self.parts} holds an unfinished sweep: resume it, or delete it")
@@ -90,18 +95,32 @@ class SweepStore:
         atomic_write_bytes(mpath, json.dumps(self.manifest, indent=1).encode())
 
     def _lock(self) -> None:
-        """Claims the parts folder for this process (``lock`` holds its pid); one writer at a time.
+        """Claims the parts folder for this store: an exclusive ``flock`` on ``lock`` (its pid written in it).
 
-        A lock left by a process that is gone (killed) is taken over.
+        The kernel drops the lock when the holder ends, however it ends, so a
+        killed sweep never blocks the next one; a live one does.
         """
-        lock = self.parts / "lock"
+        if self._lock_fd is not None:
+            return
+        fd = os.open(self.parts / "lock", os.O_RDWR | os.O_CREAT, 0o644)
         try:
-            other = int(lock.read_text().strip() or 0)
-        except (OSError, ValueError):
-            other = 0
-        if other and other != os.getpid() and process_alive(other):
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            held = False
+        except OSError:
+            held = True
+        if held:
+            other = os.read(fd, 32).decode(errors="replace").strip() or "?"
+            os.close(fd)
             raise StoreError(f"{self.parts}: another sweep (pid {other}) is writing it; wait for it or stop it")
-        atomic_write_bytes(lock, str(os.getpid()).encode())
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._lock_fd = fd
+
+    def close(self) -> None:
+        """Releases the parts folder (the lock); :meth:`finish` and the end of the process do too."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def part(self, ch: Chunk) -> Path:
         """The part file of chunk ``ch``."""
@@ -164,5 +183,6 @@ class SweepStore:
                 yield t
 
         write_tables(tables(), self.out, fmt, metadata=self.manifest)
+        self.close()
         shutil.rmtree(self.parts)
         return np.concatenate(status), np.concatenate(d_trav)
