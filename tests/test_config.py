@@ -64,7 +64,7 @@ BAD = [
     # (edit of GOOD, words the message must contain)
     (lambda t: "[env\nstart = 1", "malformed TOML"),
     (lambda t: t.replace("xi = 0.15", "xi = 0.15\nzeta = 1.0"), "params.zeta: unknown key"),
-    (lambda t: t + "\n[extra]\na = 1\n", ".extra: unknown key"),
+    (lambda t: t + "\n[extra]\na = 1\n", "cfg.toml: extra: unknown key"),
     (lambda t: t.replace("eta = 2.0\n", ""), "params.eta: missing key"),
     (lambda t: t.replace("goal = [10.0, 5.0]\n", ""), "env.goal: missing key"),
     (lambda t: t.replace("xi = 0.15", 'xi = "big"'), "params.xi: expected a number"),

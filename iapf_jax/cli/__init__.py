@@ -44,8 +44,11 @@ def entry() -> None:
     sweep saved is on disk already: each part is written whole, and a part
     being written stays a temporary file that the next run removes.
     """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)  # an inherited SIG_IGN would discard it before sigwait sees it
-    _leave_on_sigint()
+    if hasattr(signal, "pthread_sigmask"):  # POSIX
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # an inherited SIG_IGN would discard it before sigwait sees it
+        _leave_on_sigint()
+    else:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     from .app import main  # after the handler: this import loads JAX
 
     code = main()

@@ -66,8 +66,16 @@ class SweepStore:
 
         A folder that holds no part yet (a sweep that failed before its first
         chunk) is taken over whatever its manifest says: there is nothing to lose.
-        Temporary files that a killed write left behind are removed.
+        Temporary files that a killed write left behind are removed. The folder
+        stays locked for this store until :meth:`close` or :meth:`finish`.
         """
+        try:
+            self._open(resume)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, resume: bool) -> None:
         mpath = self.parts / "manifest.json"
         if self.parts.exists() and not self.parts.is_dir():
             raise StoreError(f"{self.parts}: exists and is not a folder; delete it")
