@@ -71,6 +71,8 @@ _EXPORTS = {
     "Result": ".types",
     "Status": ".types",
     "make_env": ".types",
+    "pad_env": ".types",
+    "stack_envs": ".types",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -141,3 +143,5 @@ if TYPE_CHECKING:
     from .types import Result as Result
     from .types import Status as Status
     from .types import make_env as make_env
+    from .types import pad_env as pad_env
+    from .types import stack_envs as stack_envs

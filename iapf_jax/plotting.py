@@ -50,6 +50,9 @@ def draw_env(ax, env, start=None) -> None:
     """
     obs = np.asarray(env.obstacles, float).reshape(-1, 2)
     rad = np.asarray(env.obstacle_radius, float).reshape(-1)
+    if getattr(env, "obstacle_mask", None) is not None:  # padding entries are not obstacles
+        real = np.asarray(env.obstacle_mask, bool).reshape(-1)
+        obs, rad = obs[real], rad[real]
     for (x, y), rr in zip(obs, rad):
         if rr > 0:
             ax.add_patch(Circle((x, y), rr, color="k", alpha=0.5))

@@ -62,8 +62,11 @@ def norm2(dx: Array, dy: Array) -> Array:
 
 
 def surface_distances(q: Array, env: Env) -> Array:
-    """(N,) distances from ``q`` (2,) to each obstacle surface (may be < 0 inside)."""
-    return norm2(q[0] - env.obstacles[:, 0], q[1] - env.obstacles[:, 1]) - env.obstacle_radius
+    """(N,) distances from ``q`` (2,) to each obstacle surface (may be < 0 inside); inf for a masked one."""
+    s = norm2(q[0] - env.obstacles[:, 0], q[1] - env.obstacles[:, 1]) - env.obstacle_radius
+    if env.obstacle_mask is None:
+        return s
+    return jnp.where(env.obstacle_mask, s, jnp.inf)
 
 
 def attractive_potential(q: Array, params: Params, env: Env) -> Array:
@@ -173,14 +176,23 @@ def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = Fals
         return jnp.zeros((), x.dtype), jnp.asarray(jnp.inf, x.dtype)
     obstacles, radius = jnp.asarray(env.obstacles), jnp.asarray(env.obstacle_radius)
     ox, oy = obstacles[:, 0], obstacles[:, 1]
+    mask = env.obstacle_mask
+
+    def masked(s, i):
+        # a padding entry: its term is exactly 0 and its distance inf (input masked: no NaN in a gradient)
+        if mask is None:
+            return term(s, i), s
+        real = mask[i]
+        return safe_mask(real, lambda d: term(d, i), s), jnp.where(real, s, jnp.inf)
+
     if not unroll:
-        s = norm2(x - ox, y - oy) - radius
-        return jnp.sum(term(s, slice(None))), jnp.min(s)
+        u, s = masked(norm2(x - ox, y - oy) - radius, slice(None))
+        return jnp.sum(u), jnp.min(s)
     total: Array | float = 0.0
     min_s: Array | float = jnp.inf
     for i in range(n_obs):
-        s = norm2(x - ox[i], y - oy[i]) - radius[i]
-        total = total + term(s, i)
+        u, s = masked(norm2(x - ox[i], y - oy[i]) - radius[i], i)
+        total = total + u
         min_s = jnp.minimum(min_s, s)
     return jnp.asarray(total), jnp.asarray(min_s)
 
@@ -239,6 +251,8 @@ def iapf_repulsive_force_eq22(q: Array, params: Params, env: Env) -> Array:
     s = jnp.maximum(surface_distances(q, env), _MIN_DIST)
     e1 = 1.0 + jnp.exp(jnp.minimum(params.m * (s - r_i), 80.0))
     coef = -0.5 * eta_i / (s**3 * e1) - 0.5 * params.m * eta_i / (s**2 * e1**2)
+    if env.obstacle_mask is not None:
+        coef = jnp.where(env.obstacle_mask, coef, 0.0)
     return jnp.sum(coef[:, None] * (env.obstacles - q), axis=0)
 
 

@@ -304,13 +304,16 @@ def chunks(spec: SweepSpec, n_cases: int, chunk: int) -> list[Chunk]:
     return out
 
 
-def batch_inputs(problem: Problem, values: Columns, dtype):
+def batch_inputs(problem: Problem, values: Columns, dtype, n_obstacles: int | None = None):
     """The (B, 2) starts, (B,)-leaf params and env with (B, 2) goal of rows ``values``.
 
     Args:
       problem: the problem whose base start, params and goal the axes override.
       values: axis name -> (B,) values (every column the same length B).
       dtype: float dtype of the run (numpy arrays are built in it).
+      n_obstacles: pad the world to this many obstacles (``Env.obstacle_mask``:
+        the runs are the same, bit for bit), so problems of different sizes
+        share one compiled program; None: as it is.
     """
     dtype = np.dtype(dtype)
     b = len(next(iter(values.values())))
@@ -334,6 +337,16 @@ def batch_inputs(problem: Problem, values: Columns, dtype):
         "robot_radius": np.asarray(problem.env.robot_radius, dtype),
     }
     env = problem.env._replace(**host)
+    n = host["obstacles"].shape[0]
+    if n_obstacles is not None and n_obstacles >= n:  # a mask even when full: one pytree shape
+        mask = np.ones(n, bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
+        extra = n_obstacles - n
+        padded: dict[str, Any] = {
+            "obstacles": np.concatenate([host["obstacles"], np.zeros((extra, 2), dtype)]),
+            "obstacle_radius": np.concatenate([host["obstacle_radius"], np.zeros(extra, dtype)]),
+            "obstacle_mask": np.concatenate([mask, np.zeros(extra, bool)]),
+        }
+        env = env._replace(**padded)
     return starts, Params(**leaves), env
 
 
@@ -342,7 +355,16 @@ def status_labels(codes: np.ndarray) -> np.ndarray:
     return np.asarray(Status.labels())[np.asarray(codes)]
 
 
-def run_chunk(problem: Problem, spec: SweepSpec, lo: int, hi: int, chunk: int, options: Options, dtype) -> Columns:
+def run_chunk(
+    problem: Problem,
+    spec: SweepSpec,
+    lo: int,
+    hi: int,
+    chunk: int,
+    options: Options,
+    dtype,
+    n_obstacles: int | None = None,
+) -> Columns:
     """Runs rows ``lo:hi`` (at most ``chunk``) of one problem, padded to ``chunk`` rows.
 
     Returns:
@@ -356,7 +378,7 @@ def run_chunk(problem: Problem, spec: SweepSpec, lo: int, hi: int, chunk: int, o
     # Pad to the chunk (one compiled shape) by repeating the last row; the padding is
     # never run by the pool engine (plan_batch's ``valid``): a short chunk costs its own runs only.
     padded = {k: np.concatenate([v, np.repeat(v[-1:], chunk - n)]) for k, v in values.items()}
-    starts, params, env = batch_inputs(problem, padded, dtype)
+    starts, params, env = batch_inputs(problem, padded, dtype, n_obstacles)
     res = plan_batch(starts, params, env, dataclasses.replace(options, record=False), valid=n)
     res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
     cols = dict(values)
@@ -409,10 +431,13 @@ def iter_chunks(
     """
     check_sweep(spec, len(problems), dtype, max_runs)
     per_problem = _options_per_problem(problems, options)
+    # worlds of different sizes padded to the largest: one compiled program for all
+    counts = {int(np.shape(p.env.obstacles)[0]) for p in problems}
+    n_obstacles = max(counts) if len(counts) > 1 else None
     for ch in chunks(spec, len(problems), chunk):
         if skip is not None and skip(ch):
             continue
-        cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype)
+        cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype, n_obstacles)
         n = ch.hi - ch.lo
         head = {
             "config": np.full(n, problems[ch.case].name, dtype=object),

@@ -126,12 +126,17 @@ class Env(NamedTuple):
       obstacle_radius: (N,) obstacle radii; distances are measured to the
         surface. Zero is the paper's point obstacle.
       robot_radius: () robot radius, used for collision checks only.
+      obstacle_mask: (N,) bool, True for a real obstacle; None (the default):
+        all are real. A False entry contributes exactly nothing (no repulsion,
+        no clearance), so worlds of different sizes can be padded to one N
+        (:func:`pad_env`) and batched (:func:`stack_envs`).
     """
 
     goal: Array
     obstacles: Array
     obstacle_radius: Array
     robot_radius: Array
+    obstacle_mask: Array | None = None
 
 
 def _concrete(x) -> np.ndarray | None:
@@ -197,20 +202,62 @@ def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=N
     return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
 
 
+def pad_env(env: Env, n: int) -> Env:
+    """``env`` with its obstacles padded to ``n`` by entries that contribute nothing (``obstacle_mask``).
+
+    A run in the padded world is the run in ``env``, bit for bit.
+    """
+    n_obs = jnp.shape(env.obstacles)[0]
+    if n < n_obs:
+        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
+    mask = jnp.ones(n_obs, bool) if env.obstacle_mask is None else jnp.asarray(env.obstacle_mask, bool)
+    extra = n - n_obs
+    obstacles = jnp.asarray(env.obstacles)
+    return env._replace(
+        obstacles=jnp.concatenate([obstacles, jnp.zeros((extra, 2), obstacles.dtype)]),
+        obstacle_radius=jnp.concatenate([jnp.asarray(env.obstacle_radius), jnp.zeros(extra, obstacles.dtype)]),
+        obstacle_mask=jnp.concatenate([mask, jnp.zeros(extra, bool)]),
+    )
+
+
+def stack_envs(envs, n: int | None = None) -> Env:
+    """One batched :class:`Env` of B worlds, each padded to ``n`` obstacles (default: the most of any).
+
+    Returns goal (B, 2), obstacles (B, N, 2), obstacle_radius (B, N),
+    robot_radius (B,) and obstacle_mask (B, N): ``plan_batch`` plans run b in world b.
+    """
+    envs = list(envs)
+    if not envs:
+        raise ValueError("stack_envs: no worlds")
+    n = max(jnp.shape(e.obstacles)[0] for e in envs) if n is None else n
+    padded = [pad_env(e, n) for e in envs]
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
+
+
 def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
-    """ValueError unless ``env`` has the shapes of one run (``batch``: a goal may also be (batch, 2))."""
-    n = jnp.shape(env.obstacles)[0] if jnp.ndim(env.obstacles) == 2 else None
+    """ValueError unless ``env`` has the shapes of one run.
+
+    With ``batch`` (``plan_batch``), the goal may also be (batch, 2), and the
+    world may be one per run: obstacles (batch, N, 2), radii and mask (batch, N),
+    robot radius (batch,) (see :func:`stack_envs`).
+    """
+    per_run = batch is not None and jnp.ndim(env.obstacles) == 3
+    lead = (batch,) if per_run else ()
+    shape = jnp.shape(env.obstacles)
+    ok = len(shape) == 2 + len(lead) and shape[-1] == 2 and tuple(shape[: len(lead)]) == lead
+    n = shape[-2] if ok else None
     goal_ok = ((2,),) if batch is None else ((2,), (batch, 2))
     if jnp.shape(env.goal) not in goal_ok:
         want = " or ".join(str(s) for s in goal_ok)
         raise ValueError(f"{where}.goal must have shape {want}, got {jnp.shape(env.goal)}")
-    if n is None or jnp.shape(env.obstacles)[1] != 2:
-        raise ValueError(
-            f"{where}.obstacles must have shape (N, 2), got {jnp.shape(env.obstacles)}; build it with make_env"
-        )
-    if jnp.shape(env.obstacle_radius) != (n,):
-        raise ValueError(f"{where}.obstacle_radius must have shape ({n},), got {jnp.shape(env.obstacle_radius)}")
-    if jnp.shape(env.robot_radius) != ():
+    if n is None:
+        want = "(N, 2)" if batch is None else f"(N, 2) or ({batch}, N, 2)"
+        raise ValueError(f"{where}.obstacles must have shape {want}, got {shape}; build it with make_env")
+    for name in ("obstacle_radius", "obstacle_mask"):
+        x = getattr(env, name)
+        if x is not None and jnp.shape(x) != (*lead, n):
+            raise ValueError(f"{where}.{name} must have shape {(*lead, n)}, got {jnp.shape(x)}")
+    if jnp.shape(env.robot_radius) not in ((), lead):
         raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
 
 

@@ -160,7 +160,7 @@ def plan_batch_stats(
     if engine not in literal_values(Engine):
         raise ValueError(f"engine must be one of {'|'.join(literal_values(Engine))}, got {engine!r}")
     b = _check(starts, params, env)
-    n_obs = jnp.shape(env.obstacles)[0]
+    n_obs = jnp.shape(env.obstacles)[-2]
     lanes = auto_lanes(n_obs, options) if lanes is None else int(lanes)
     segment = auto_segment(options.max_steps) if segment is None else int(segment)
     if lanes < 1 or segment < 1:
@@ -168,7 +168,9 @@ def plan_batch_stats(
     devs = tuple(jax.devices()) if devices is None else tuple(devices)
     if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
         devs = devs[:1]
-    valid = jnp.asarray(b if valid is None else valid, jnp.int32)
+    valid = b if valid is None else valid
+    # a host int32 (no eager conversion program to compile), or the traced value inside a user's jit
+    valid = jnp.asarray(valid, jnp.int32) if isinstance(valid, jax.core.Tracer) else np.int32(valid)
     return _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules)
 
 

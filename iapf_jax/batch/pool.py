@@ -64,13 +64,24 @@ def stage_widths(w: int) -> tuple[int, ...]:
 
 
 def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
-    """``vmap`` in_axes of ``params`` ((B,) leaves: 0, scalars: None) and ``env`` (a (B, 2) goal: 0).
+    """``vmap`` in_axes of ``params`` ((B,) leaves: 0, scalars: None) and ``env`` (per-run fields: 0).
 
-    Returns a :class:`Params` and an :class:`Env` whose leaves are axes (0 or None).
+    An env field is per run when it has one axis more than in a single run's
+    :class:`Env` (a (B, 2) goal; (B, N, 2) obstacles with (B, N) radii and mask;
+    a (B,) robot radius). Returns a :class:`Params` and an :class:`Env` whose
+    leaves are axes (0 or None; a None mask stays None).
     """
     p_axes = Params._make(0 if jnp.ndim(x) == 1 else None for x in params)
-    e_axes = Env._make([0 if jnp.ndim(env.goal) == 2 else None, None, None, None])
+    single = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
+    e_axes = Env._make(
+        None if x is None else (0 if jnp.ndim(x) > single[k] else None) for k, x in zip(Env._fields, env)
+    )
     return p_axes, e_axes
+
+
+def take(tree, axes, row):
+    """The leaves of ``tree`` whose axis is 0, at ``row``; the others as they are."""
+    return jax.tree.map(lambda x, ax: x if ax is None else x[row], tree, axes, is_leaf=lambda x: x is None)
 
 
 class _Pool(NamedTuple):
@@ -95,31 +106,31 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
     def lane_inputs(lane):
         row = jnp.minimum(lane, n - 1)
         p = Params(*(x[row] if ax == 0 else x for x, ax in zip(params, p_axes)))
-        return p, (env.goal[row] if e_axes.goal == 0 else env.goal), starts[row]
+        return p, take(env, e_axes, row), starts[row]
 
-    def stepper(p, goal):
+    def stepper(p, e):
         # built per lane: the run constants (eqs 20-21) are hoisted out of the step loop
-        return make_stepper(p, env._replace(goal=goal), options, rules)
+        return make_stepper(p, e, options, rules)
 
     def fresh(lane, live):
-        p, goal, start = lane_inputs(lane)
-        st = jax.vmap(lambda s, p, g: stepper(p, g).init(s), in_axes=(0, p_axes, e_axes.goal))(start, p, goal)
+        p, e, start = lane_inputs(lane)
+        st = jax.vmap(lambda s, p, e: stepper(p, e).init(s), in_axes=(0, p_axes, e_axes))(start, p, e)
         return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
 
-    def run_segment(p, goal, st):
-        step = stepper(p, goal).step
+    def run_segment(p, e, st):
+        step = stepper(p, e).step
         # a fixed trip count, not a per-lane condition: under vmap a batched
         # while condition would add a select on every state leaf at every step
         return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st)
 
-    def finish(p, goal, st):
-        return stepper(p, goal).finish(st)
+    def finish(p, e, st):
+        return stepper(p, e).finish(st)
 
     def body(pl: _Pool, refill: bool = True) -> _Pool:
-        p, goal, _ = lane_inputs(pl.lane)
-        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes.goal, 0))(p, goal, pl.state)
+        p, e, _ = lane_inputs(pl.lane)
+        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes, 0))(p, e, pl.state)
         done = st.status != Status.RUNNING
-        res = jax.vmap(finish, in_axes=(p_axes, e_axes.goal, 0))(p, goal, st)
+        res = jax.vmap(finish, in_axes=(p_axes, e_axes, 0))(p, e, st)
         dest = jnp.where(done & (pl.lane < n), pl.lane, n)
         out = Result._make(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pl.out, res))
         if not refill:  # tail stages: nothing is pending; a finished lane goes idle

@@ -10,7 +10,7 @@ from jax.sharding import PartitionSpec as P
 
 from ..planner import Rules
 from ..types import Array, Env, Options, Params, Result
-from .pool import pool
+from .pool import batch_axes, pool
 
 
 def deal(x: Array | float, d: int, n_loc: int) -> Array:
@@ -38,21 +38,22 @@ def sharded_pool(
     n_loc = -(-b // d)
     mesh = Mesh(np.array(devs), ("runs",))
     p_b = Params(*(jnp.ndim(x) == 1 for x in params))
-    g_b = jnp.ndim(env.goal) == 2
+    _, e_axes = batch_axes(params, env)
+    e_b = [ax == 0 for ax in e_axes]  # a None mask: not batched (and no leaf)
     dealt_p = Params(*(deal(x, d, n_loc) if bx else x for x, bx in zip(params, p_b)))
-    goal = deal(env.goal, d, n_loc) if g_b else env.goal
+    dealt_e = Env._make(deal(x, d, n_loc) if bx and x is not None else x for x, bx in zip(env, e_b))
     # device i holds rows i, i + d, ...: those below ``valid`` are (valid - i + d - 1) // d of them
     n_valid = jnp.maximum((valid - jnp.arange(d, dtype=jnp.int32) + d - 1) // d, 0).astype(jnp.int32)
 
     def spec(batched):
         return P("runs") if batched else P()
 
-    def local(starts, params, goal, n_valid):
+    def local(starts, params, e, n_valid):
         def sq(x, bx):
             return x[0] if bx else x
 
         params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
-        e = env._replace(goal=sq(goal, g_b))
+        e = Env._make(sq(x, bx) for x, bx in zip(e, e_b))
         res, it, widths = pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment)
         return jax.tree.map(lambda x: x[None], res), it[None], jnp.asarray([widths], jnp.int32)
 
@@ -60,9 +61,9 @@ def sharded_pool(
     fn = jax.shard_map(
         local,
         mesh=mesh,
-        in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), spec(g_b), P("runs")),
+        in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), Env._make(spec(bx) for bx in e_b), P("runs")),
         out_specs=(res_spec, P("runs"), P("runs")),
         check_vma=False,  # no collectives: each device runs its own pool
     )
-    res, it, width = fn(deal(starts, d, n_loc), dealt_p, goal, n_valid)
+    res, it, width = fn(deal(starts, d, n_loc), dealt_p, dealt_e, n_valid)
     return jax.tree.map(lambda x: undeal(x, b), res), it, width
