@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -21,18 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from harness import cpu_model  # beside this file (it also sets JAX up; the timed commands run in their own processes)
+
 HERE = Path(__file__).resolve().parent
 E6 = HERE.parent / "configs" / "paper" / "e6.toml"
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def timed(argv, env) -> float:
@@ -65,11 +56,13 @@ def main() -> int:
         times["sweep, warm cache"].append(timed([*sweep, "--out", str(work / f"w{i}.parquet")], env))
         times["sweep, --no-cache"].append(timed([*sweep, "--no-cache", "--out", str(work / f"n{i}.parquet")], env))
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f"CPU: {_cpu()}, {os.cpu_count()} cores; {args.runs}-run E6 sweep; median of {args.repeats}")
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} cores; {args.runs}-run E6 sweep; median of {args.repeats}")
     for k, v in med.items():
         print(f"  {k:20s} {v:6.2f} s   {v / med['help']:5.2f}x help")
     if args.out:
-        args.out.write_text(json.dumps({"cpu": _cpu(), "runs": args.runs, "times_s": times, "median_s": med}, indent=1))
+        args.out.write_text(
+            json.dumps({"cpu": cpu_model(), "runs": args.runs, "times_s": times, "median_s": med}, indent=1)
+        )
     return 0
 
 
