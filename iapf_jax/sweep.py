@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from .batch import plan_batch
-from .types import GAINS, POSITIVE, Options, Params, Problem, Result, Status, finite_in, param_bound_error
+from .types import GAINS, POSITIVE, Options, Params, Problem, Result, Status, param_bound_error, precision_error
 
 Columns = dict[str, np.ndarray]
 
@@ -220,10 +220,9 @@ class SweepSpec:
         values = [(a.name, v) for a in self.axes for v in a.values]
         values += [(a.name, v) for a in self.random for v in (a.lo, a.hi)]
         for name, v in values:
-            if not finite_in(v, dtype):
-                raise SweepError(f"{name}: {v:g} overflows {dtype.name} (largest {float(np.finfo(dtype).max):.3g})")
-            if name in POSITIVE and dtype.type(v) == 0:
-                raise SweepError(f"{name}: {v:g} rounds to 0 in {dtype.name}, and {name} must be > 0")
+            why = precision_error(v, dtype, positive=name in POSITIVE)
+            if why:
+                raise SweepError(f"{name}: {why}")
 
     def check_runs(self, n_problems: int, max_runs: int) -> None:
         """SweepError if the sweep has more than ``max_runs`` runs over ``n_problems`` problems."""
@@ -499,11 +498,8 @@ def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:
       min, median, max} or None}`` (``d_trav`` None when no run reached).
     """
     status = np.asarray(status)
-    if status.dtype.kind not in "iu":  # labels -> codes (-1: unknown), so that memory stays 1 byte a row
-        labels = status
-        status = np.full(len(labels), -1, np.int8)
-        for s in Status:
-            status[labels == s.label] = s
+    if status.dtype.kind not in "iu":  # labels -> codes, so that memory stays 1 byte a row
+        status = Status.codes(status)
     n = len(status)
     counts = {s.label: int(np.count_nonzero(status == s)) for s in Status}
     reached = status == Status.REACHED

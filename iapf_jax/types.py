@@ -54,6 +54,15 @@ class Status(enum.IntEnum):
         return tuple(s.label for s in cls)
 
     @classmethod
+    def codes(cls, labels) -> np.ndarray:
+        """(R,) labels -> (R,) int8 codes; -1 for a string that is no status."""
+        labels = np.asarray(labels)
+        codes = np.full(labels.shape, -1, np.int8)
+        for s in cls:
+            codes[labels == s.label] = s
+        return codes
+
+    @classmethod
     def from_label(cls, label: str) -> Status:
         """The status of a label; ValueError for an unknown one."""
         try:
@@ -101,6 +110,20 @@ def finite_in(value: float, dtype) -> bool:
     """Whether ``value`` is finite once cast to the float ``dtype`` (1e39 is not, in float32)."""
     with np.errstate(over="ignore", invalid="ignore"):
         return bool(np.isfinite(np.asarray(value, np.float64).astype(np.dtype(dtype))))
+
+
+def precision_error(value: float, dtype, positive: bool = False) -> str | None:
+    """Why ``value`` cannot be used in the float ``dtype`` (None when it can).
+
+    It overflows there (1e39 in float32), or, for a ``positive`` quantity, it
+    rounds to 0 there. The one statement of this rule, for configs and sweep axes.
+    """
+    dtype = np.dtype(dtype)
+    if not finite_in(value, dtype):
+        return f"{value:g} overflows {dtype.name} (largest {float(np.finfo(dtype).max):.3g})"
+    if positive and value > 0 and dtype.type(value) == 0:
+        return f"{value:g} rounds to 0 in {dtype.name} (it must be > 0)"
+    return None
 
 
 def param_bound_error(name: str, value: float) -> str | None:

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..paper import PAPER_TABLE3
-from ..types import GAINS, MAX_STEPS_LIMIT, finite_in, POSITIVE, Env, Params, Problem, make_env, param_bound_error
+from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, precision_error, Env, Params, Problem, make_env, param_bound_error
 
 
 class ConfigError(ValueError):
@@ -60,9 +60,9 @@ def _number(src: str, key: str, value: Any, dtype=np.float64) -> float:
         raise ConfigError(f"{src}: {key}: too large for a float: {_short(value)}") from None
     if not math.isfinite(v):
         raise ConfigError(f"{src}: {key}: must be finite, got {value!r}")
-    if not finite_in(v, dtype):
-        big = float(np.finfo(dtype).max)
-        raise ConfigError(f"{src}: {key}: {v:g} overflows {dtype.name} (largest {big:.3g})")
+    why = precision_error(v, dtype)
+    if why:
+        raise ConfigError(f"{src}: {key}: {why}")
     return v
 
 
@@ -86,33 +86,36 @@ def _check_keys(src: str, table: str, got: Mapping, required, optional) -> None:
             raise ConfigError(f"{src}: {where(k)}: missing key")
 
 
+def _obstacle_containing(point, env: Env) -> tuple[int, list[float]] | None:
+    """(index, [x, y] or [x, y, r]) of an obstacle that ``point`` (x, y) is on or inside, robot radius included."""
+    centres = np.asarray(env.obstacles, float).reshape(-1, 2)
+    if not len(centres):
+        return None
+    radii = np.asarray(env.obstacle_radius, float)
+    clear = np.hypot(*(np.asarray(point, float) - centres).T) - radii - float(env.robot_radius)
+    i = int(np.argmin(clear))
+    if clear[i] > 0:
+        return None
+    return i, centres[i].tolist() + ([float(radii[i])] if radii[i] else [])
+
+
 def check_start(start, env: Env, source: str, key: str = "env.start") -> None:
     """Raises ConfigError if ``start`` (x, y) equals the goal or lies inside an obstacle."""
     start = [float(v) for v in start]
     goal = np.asarray(env.goal, float)
     if start == goal.tolist():
         raise ConfigError(f"{source}: {key}: equals env.goal {goal.tolist()}")
-    centres = np.asarray(env.obstacles, float).reshape(-1, 2)
-    if len(centres):
-        radii = np.asarray(env.obstacle_radius, float)
-        clear = np.hypot(*(np.asarray(start) - centres).T) - radii - float(env.robot_radius)
-        i = int(np.argmin(clear))
-        if clear[i] <= 0:
-            obstacle = centres[i].tolist() + ([float(radii[i])] if radii[i] else [])
-            raise ConfigError(f"{source}: {key}: {start} is inside obstacle {i} ({obstacle})")
+    hit = _obstacle_containing(start, env)
+    if hit:
+        raise ConfigError(f"{source}: {key}: {start} is inside obstacle {hit[0]} ({hit[1]})")
 
 
 def check_goal(env: Env, source: str) -> None:
     """Raises ConfigError if the goal lies on or inside an obstacle (no run could reach it without colliding)."""
-    goal = np.asarray(env.goal, float)
-    centres = np.asarray(env.obstacles, float).reshape(-1, 2)
-    if len(centres):
-        radii = np.asarray(env.obstacle_radius, float)
-        clear = np.hypot(*(goal - centres).T) - radii - float(env.robot_radius)
-        i = int(np.argmin(clear))
-        if clear[i] <= 0:
-            obstacle = centres[i].tolist() + ([float(radii[i])] if radii[i] else [])
-            raise ConfigError(f"{source}: env.goal: {goal.tolist()} is inside obstacle {i} ({obstacle})")
+    goal = np.asarray(env.goal, float).tolist()
+    hit = _obstacle_containing(goal, env)
+    if hit:
+        raise ConfigError(f"{source}: env.goal: {goal} is inside obstacle {hit[0]} ({hit[1]})")
 
 
 def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Problem:
@@ -161,8 +164,9 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
         raise ConfigError(f"{src}: params.max_steps: must be in 1..{MAX_STEPS_LIMIT}, got {_short(max_steps)}")
     vals = {k: _number(src, f"params.{k}", v, dtype) for k, v in p.items()}
     for k in POSITIVE:
-        if vals[k] > 0 and dtype.type(vals[k]) == 0:
-            raise ConfigError(f"{src}: params.{k}: {vals[k]:g} rounds to 0 in {dtype.name} (it must be > 0)")
+        why = precision_error(vals[k], dtype, positive=True)
+        if why:
+            raise ConfigError(f"{src}: params.{k}: {why}")
     for k in POSITIVE + GAINS:
         why = param_bound_error(k, vals[k])
         if why:

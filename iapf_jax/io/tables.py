@@ -95,10 +95,9 @@ def status_array(status) -> pa.DictionaryArray:
     if status.dtype.kind in "iu":
         codes = status.astype(np.int8)
     else:
-        codes = pc.index_in(pa.array(status.astype(str)), value_set=labels).to_numpy(zero_copy_only=False)
-        if np.any(np.isnan(codes.astype(float))):
+        codes = Status.codes(status)
+        if np.any(codes < 0):
             raise TableError(f"unknown status in {sorted(set(status.tolist()) - set(Status.labels()))}")
-        codes = codes.astype(np.int8)
     return pa.DictionaryArray.from_arrays(pa.array(codes, pa.int8()), labels)
 
 
@@ -106,10 +105,14 @@ def status_codes(col) -> np.ndarray:
     """(R,) int8 :class:`Status` codes of a ``status`` column (dictionary-encoded, strings or ints)."""
     if pa.types.is_integer(col.type):
         return col.to_numpy().astype(np.int8)
-    if pa.types.is_dictionary(col.type):
-        col = pc.cast(col, pa.string())
-    codes = pc.index_in(col, value_set=pa.array(Status.labels())).to_numpy(zero_copy_only=False)
-    return np.where(np.isnan(codes.astype(float)), -1, codes).astype(np.int8)
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    if pa.types.is_dictionary(col.type):  # map the (few) dictionary values, then index: no per-row strings
+        parts = [
+            Status.codes(np.asarray(c.dictionary.to_pylist(), str))[c.indices.to_numpy(zero_copy_only=False)]
+            for c in chunks
+        ]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int8)
+    return Status.codes(np.asarray(col.to_pylist(), dtype=str))
 
 
 def columns_to_table(cols: dict[str, np.ndarray]) -> pa.Table:
