@@ -1,4 +1,4 @@
-"""The ``iapf`` command line: ``run | reproduce | sweep | plot | tune``, one module per verb.
+"""The ``iapf`` command line: ``run | reproduce | sweep | plot | tune | suite``, one module per verb.
 
 Each verb module has ``add_parser(sub)`` and ``main(args) -> exit status``;
 :mod:`.app` puts them together. Bad input exits with status 2 and one line on

@@ -7,10 +7,10 @@ import os
 import sys
 
 from ..io.cache import cache_disabled, enable_compilation_cache
-from . import plot, reproduce, run, sweep, tune
+from . import plot, reproduce, run, suite, sweep, tune
 from .common import USER_ERRORS, Parser, set_xla_flags
 
-VERBS = (run, reproduce, sweep, plot, tune)
+VERBS = (run, reproduce, sweep, plot, tune, suite)
 
 
 def build_parser() -> argparse.ArgumentParser:

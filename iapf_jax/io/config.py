@@ -18,6 +18,10 @@ The format (``configs/paper/e1.toml`` is an example)::
     c = 0.01
     tol = 0.01
     max_steps = 5000
+
+    [world]            # optional, not read by the planner: what a generated
+    family = "u_trap"  # world was drawn from and its shortest path
+                       # (see iapf_jax.io.suite)
 """
 
 from __future__ import annotations
@@ -133,9 +137,9 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     dtype = np.dtype(dtype or jnp.zeros(()).dtype)
     if not isinstance(data, Mapping):
         raise ConfigError(f"{src}: expected a table with [env] and [params]")
-    _check_keys(src, "", data, ("env", "params"), ())
+    _check_keys(src, "", data, ("env", "params"), ("world",))
     env_t, par_t = data["env"], data["params"]
-    for name, t in (("env", env_t), ("params", par_t)):
+    for name, t in (("env", env_t), ("params", par_t), ("world", data.get("world", {}))):
         if not isinstance(t, Mapping):
             raise ConfigError(f"{src}: {name}: expected a table, got {type(t).__name__}")
     _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)

@@ -1,0 +1,104 @@
+"""``iapf suite generate|families``: seeded random worlds on disk (see :mod:`iapf_jax.io.suite`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from ..io.suite import write_suite
+from ..shortest import DEFAULT_SIDES, GeometryUnavailable, require_geometry
+from ..worlds import FAMILIES, generate
+from .common import UsageError, add_cache, check_output_path, parent
+
+# At most this many worlds per family in one call (the folder holds one file per world).
+MAX_WORLDS = 10**6
+
+
+def add_parser(sub) -> None:
+    """Registers ``suite`` on the ``iapf`` subparsers ``sub``."""
+    p = sub.add_parser("suite", help="generate seeded random worlds (a benchmark suite)")
+    verbs = p.add_subparsers(dest="suite_command", required=True, parser_class=type(p))
+    g = verbs.add_parser(
+        "generate",
+        help="write N worlds per family: one TOML config per world and an index table",
+        parents=[parent(add_cache)],
+    )
+    g.add_argument(
+        "--family",
+        dest="families",
+        action="append",
+        required=True,
+        metavar="NAME[,NAME...]",
+        help=f"a family (repeatable, or comma-separated; 'all' for every one): {', '.join(FAMILIES)}",
+    )
+    g.add_argument("--n", type=int, required=True, help="worlds per family")
+    g.add_argument("--seed", type=int, required=True, help="seed (world i of a family is the same for any --n)")
+    g.add_argument("--out", required=True, metavar="DIR", help="the suite folder to create (new or empty)")
+    g.add_argument("--robot-radius", type=float, default=None, help="overrides each family's robot radius")
+    g.add_argument(
+        "--sides", type=int, default=DEFAULT_SIDES, help="polygon sides of the shortest-path bounds (%(default)s)"
+    )
+    g.add_argument("--no-shortest", action="store_true", help="skip the shortest paths (no geometry extra needed)")
+    g.add_argument("--format", choices=["parquet", "csv"], default="parquet", help="index table format")
+    g.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    g.set_defaults(func=main_generate)
+    f = verbs.add_parser("families", help="list the families", parents=[parent(add_cache)])
+    f.set_defaults(func=main_families)
+
+
+def parse_families(values: list[str]) -> list[str]:
+    """The family names of ``--family`` values (comma lists, ``all``), in order, each once."""
+    names: list[str] = []
+    for v in values:
+        for name in filter(None, (s.strip() for s in v.split(","))):
+            if name == "all":
+                names += [n for n in FAMILIES if n not in names]
+            elif name not in FAMILIES:
+                raise UsageError(f"--family {name}: unknown family (families: {', '.join(FAMILIES)}, all)")
+            elif name not in names:
+                names.append(name)
+    if not names:
+        raise UsageError("--family: no family named")
+    return names
+
+
+def main_generate(args) -> int:
+    families = parse_families(args.families)
+    if not 1 <= args.n <= MAX_WORLDS:
+        raise UsageError(f"--n {args.n}: must be in 1..{MAX_WORLDS:,}")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if args.robot_radius is not None and not (0 <= args.robot_radius < 5):
+        raise UsageError(f"--robot-radius {args.robot_radius}: must be in [0, 5)")
+    if args.sides < 8:
+        raise UsageError(f"--sides {args.sides}: must be >= 8")
+    check_output_path(args.out, "--out", folder=True)
+    if not args.no_shortest:
+        try:
+            require_geometry()
+        except GeometryUnavailable as err:
+            raise UsageError(f"{err} (or pass --no-shortest)") from None
+    total = len(families) * args.n
+    worlds = generate(families, args.n, args.seed, args.robot_radius)
+    last = [time.monotonic()]
+
+    def progress(done: int, seconds: float) -> None:
+        if args.quiet or (done < total and time.monotonic() - last[0] < 2.0):
+            return
+        last[0] = time.monotonic()
+        print(f"iapf suite: {done:,}/{total:,} worlds ({seconds:.0f} s)", file=sys.stderr, flush=True)
+
+    try:
+        index = write_suite(worlds, args.out, not args.no_shortest, args.sides, args.format, progress)
+    except FileExistsError as err:
+        raise UsageError(f"--out {err}") from None
+    print(f"wrote {total:,} worlds ({', '.join(families)}) and {index}", file=sys.stderr)
+    return 0
+
+
+def main_families(args) -> int:
+    width = max(map(len, FAMILIES))
+    for f in FAMILIES.values():
+        robot = f" (robot radius {f.robot_radius})" if f.robot_radius else ""
+        print(f"{f.name:<{width}}  {f.doc}{robot}")
+    return 0

@@ -1,0 +1,58 @@
+"""Exact collision checks of polylines against discs: every segment, not only the visited points.
+
+A planner that checks its visited points only can step across the edge of a
+disc between two of them; these functions measure the whole segment. All are
+written for one path; ``vmap`` them for many. Obstacles masked out by
+``Env.obstacle_mask`` are ignored; the robot radius inflates every disc.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .potentials import norm2
+from .types import Array, Env
+
+
+def segment_clearances(a: Array, b: Array, env: Env) -> Array:
+    """(N,) clearance of the segment a-b ((2,) each) to each obstacle: distance to its surface minus the robot radius.
+
+    <= 0 means the segment touches or enters the (inflated) disc; inf for a
+    masked obstacle.
+    """
+    return _clearances(a[None], b[None], env)[0]
+
+
+def path_clearance(points: Array, count: Array | int, env: Env) -> Array:
+    """Least clearance of the polyline ``points[:count]`` ((T, 2), the rest ignored) to every obstacle.
+
+    A single point (``count == 1``) is measured as a point. <= 0: the path
+    collides (the planner's rule: on or inside an obstacle is a collision).
+    inf when there are no (unmasked) obstacles.
+    """
+    if points.shape[0] == 1:
+        points = jnp.concatenate([points, points])
+    a, b = points[:-1], points[1:]
+    seg = jnp.arange(points.shape[0] - 1) < count - 1
+    b = jnp.where(seg[:, None], b, a)  # a segment past the end collapses to its first point
+    first = jnp.arange(points.shape[0] - 1) < jnp.maximum(count - 1, 1)
+    per = jnp.min(_clearances(a, b, env), axis=1, initial=jnp.inf)
+    return jnp.min(jnp.where(first, per, jnp.inf), initial=jnp.inf)
+
+
+def _clearances(a: Array, b: Array, env: Env) -> Array:
+    # (S, N) for S segments: the body of segment_clearances, broadcast
+    d = (b - a)[:, None, :]
+    w = env.obstacles[None] - a[:, None, :]
+    dd = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+    t = jnp.clip((w[..., 0] * d[..., 0] + w[..., 1] * d[..., 1]) / jnp.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    gap = norm2(w[..., 0] - t * d[..., 0], w[..., 1] - t * d[..., 1]) - env.obstacle_radius - env.robot_radius
+    if env.obstacle_mask is None:
+        return gap
+    return jnp.where(env.obstacle_mask, gap, jnp.inf)
+
+
+def polyline_length(points: Array, count: Array | int) -> Array:
+    """Length of the polyline ``points[:count]`` ((T, 2); the rest ignored)."""
+    step = norm2(points[1:, 0] - points[:-1, 0], points[1:, 1] - points[:-1, 1])
+    return jnp.sum(jnp.where(jnp.arange(points.shape[0] - 1) < count - 1, step, 0.0))
