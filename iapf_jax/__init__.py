@@ -1,12 +1,14 @@
 """iapf-jax: the Improved Artificial Potential Field planner (Puriyanto et al.) in JAX.
 
 Plan one path with :func:`plan`, many with :func:`plan_batch`, a parameter
-study with :func:`run_sweep`; potentials are pure functions of one position and
+study with :func:`run_sweep`, a benchmark of seeded random worlds with
+:func:`generate` and :func:`shortest_path`; potentials are pure functions of one position and
 forces are their ``-jax.grad``. Every entry point compiles itself (static
 options); ``vmap`` and ``jit`` compose with them.
 
 Layers (imports go one way): the numerical core (``types``, ``potentials``,
-``loops``, ``planner``, ``batch``, ``metrics``, ``sweep``, ``tune``, ``paper``)
+``loops``, ``planner``, ``batch``, ``metrics``, ``sweep``, ``tune``, ``paper``,
+``worlds``, ``shortest``, ``collision``)
 -> ``io`` and ``plotting`` -> ``cli``.
 """
 
@@ -73,6 +75,20 @@ _EXPORTS = {
     "make_env": ".types",
     "pad_env": ".types",
     "stack_envs": ".types",
+    "path_clearance": ".collision",
+    "polyline_length": ".collision",
+    "segment_clearances": ".collision",
+    "read_suite": ".io.suite",
+    "write_suite": ".io.suite",
+    "load_world": ".io.suite",
+    "ShortestPath": ".shortest",
+    "shortest_path": ".shortest",
+    "FAMILIES": ".worlds",
+    "World": ".worlds",
+    "generate": ".worlds",
+    "generate_world": ".worlds",
+    "register_family": ".worlds",
+    "Family": ".worlds",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -145,3 +161,17 @@ if TYPE_CHECKING:
     from .types import make_env as make_env
     from .types import pad_env as pad_env
     from .types import stack_envs as stack_envs
+    from .collision import path_clearance as path_clearance
+    from .collision import polyline_length as polyline_length
+    from .collision import segment_clearances as segment_clearances
+    from .io.suite import read_suite as read_suite
+    from .io.suite import write_suite as write_suite
+    from .io.suite import load_world as load_world
+    from .shortest import ShortestPath as ShortestPath
+    from .shortest import shortest_path as shortest_path
+    from .worlds import FAMILIES as FAMILIES
+    from .worlds import World as World
+    from .worlds import generate as generate
+    from .worlds import generate_world as generate_world
+    from .worlds import register_family as register_family
+    from .worlds import Family as Family

@@ -53,9 +53,12 @@ def draw_env(ax, env, start=None) -> None:
     if getattr(env, "obstacle_mask", None) is not None:  # padding entries are not obstacles
         real = np.asarray(env.obstacle_mask, bool).reshape(-1)
         obs, rad = obs[real], rad[real]
+    robot = float(np.max(np.asarray(getattr(env, "robot_radius", 0.0), float)))
     for (x, y), rr in zip(obs, rad):
         if rr > 0:
             ax.add_patch(Circle((x, y), rr, color="k", alpha=0.5))
+        if robot > 0:  # where the robot's centre may not go
+            ax.add_patch(Circle((x, y), rr + robot, fill=False, color="k", ls=":", lw=0.8))
     if len(obs):
         ax.plot(obs[:, 0], obs[:, 1], "ks", ms=5, label="obstacle")
     if start is not None:
@@ -282,3 +285,44 @@ def save(fig, path) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=130)
     return Path(path)
+
+
+def success_curve_figure(x: np.ndarray, success: dict, xlabel: str, bins: int = 6, title: str = "", ax=None):
+    """Success rate against ``x`` (W,) per planner (label -> (W,) bool), in ``bins`` quantile bins of ``x``.
+
+    Returns the figure (a new one unless ``ax`` is given).
+    """
+    fig, ax = _single(ax)
+    x = np.asarray(x, float)
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, bins + 1)))
+    which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    centres = np.array([np.median(x[which == b]) if np.any(which == b) else np.nan for b in range(len(edges) - 1)])
+    for label, ok in success.items():
+        ok = np.asarray(ok, bool)
+        rate = [np.mean(ok[which == b]) if np.any(which == b) else np.nan for b in range(len(edges) - 1)]
+        ax.plot(centres, rate, "o-", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title, fontsize=10)
+    return fig
+
+
+def ratio_histogram_figure(ratios: dict, xlabel: str = "length / shortest path", clip: float = 2.5, title: str = ""):
+    """One histogram panel per planner (label -> (K,) ratios >= 1), values above ``clip`` in the last bin."""
+    fig, axes = _grid(len(ratios), 4.2, 3.0)
+    edges = np.linspace(1.0, clip, 31)
+    for ax, (label, r) in zip(axes, ratios.items()):
+        r = np.asarray(r, float)
+        ax.hist(np.clip(r, 1.0, clip), bins=edges, color="tab:blue", alpha=0.8)
+        med = f"median {np.median(r):.3f}, p90 {np.quantile(r, 0.9):.3f}" if len(r) else "no successes"
+        ax.set_title(f"{label}: {med} ({len(r)})", fontsize=9)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

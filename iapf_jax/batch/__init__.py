@@ -103,7 +103,9 @@ def plan_batch(
     Args:
       starts: (B, 2) start points.
       params: :class:`Params` whose leaves are scalars (shared) or (B,) arrays.
-      env: :class:`Env`; ``goal`` is (2,) (shared) or (B, 2); obstacles shared.
+      env: :class:`Env`; ``goal`` is (2,) (shared) or (B, 2); the obstacles are
+        shared ((N, 2)) or one world per run ((B, N, 2), from
+        :func:`~iapf_jax.types.stack_envs`, padded by ``obstacle_mask``).
       options: static :class:`Options` (shared by the batch).
       engine: ``"pool"`` (refilled lane pool, sharded over devices; the fast
         path) or ``"vmap"`` (``jax.vmap(plan)``, the reference). With

@@ -19,7 +19,7 @@ import shutil
 import time
 import tomllib
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
@@ -47,16 +47,21 @@ def default_problem_settings() -> tuple[Params, int]:
     return Params(**{k: float(v) for k, v in raw.items()}), max_steps
 
 
+def _f64(x) -> Any:
+    # NumPy float64 leaves (exact whatever JAX's x64 setting; the Env annotations say jax.Array)
+    return np.asarray(x, np.float64)
+
+
 def world_problem(world: World, params: Params, max_steps: int) -> Problem:
     """A :class:`Problem` of ``world`` (float64 NumPy leaves) with ``params``."""
     return Problem(
         start=np.asarray(world.start, float),
         params=params,
         env=Env(
-            goal=np.asarray(world.goal, float),
-            obstacles=world.obstacles[:, :2],
-            obstacle_radius=world.obstacles[:, 2],
-            robot_radius=np.asarray(world.robot_radius, float),
+            goal=_f64(world.goal),
+            obstacles=_f64(world.obstacles[:, :2]),
+            obstacle_radius=_f64(world.obstacles[:, 2]),
+            robot_radius=_f64(world.robot_radius),
         ),
         name=world.name,
         max_steps=max_steps,

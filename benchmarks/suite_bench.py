@@ -1,0 +1,317 @@
+"""The random-world suite: success, collisions, length against the true shortest path, plans/s; OMPL in the same run.
+
+    python benchmarks/suite_bench.py [--quick | --smoke] --out benchmarks/results-suite.json
+
+Worlds: ``iapf_jax.worlds`` families (all of them by default), generated with
+their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
+``iapf suite generate``). Planners, all float64, on the same worlds:
+
+* ``tapf``: the traditional APF (eqs 1-11) with the paper's E6 gains;
+* ``iapf_e1``, ``iapf_e4``, ``iapf_e6``: I-APF with the gains of the paper's E1,
+  E4 and E6 configs (``configs/paper``), Table III's planner unchanged;
+* ``rrtconnect``: OMPL RRTConnect until the first solution (at most
+  ``--ompl-cap`` s), then ``simplifySolution``;
+* ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan.
+
+Per planner (and per family): success (goal reached within tol by a path
+whose every segment is clear of every disc: ``iapf_jax.collision``), collision
+rate (the path touches or enters a disc), path length / shortest path (median,
+p90, over successes; the shortest is the suite's lower bound, so a ratio is
+never flattering), plans/s (APF: one ``plan_batch`` call over all worlds,
+compile time apart, median of repeats; OMPL: one plan after another on one
+core). Writes the JSON rows to ``--out``, a markdown table beside it (``.md``)
+and figures to ``--figures``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+# float64 code without FMA, as `iapf` sets for float64 work: the batch runs then equal the recorded
+# per-world runs bit for bit (docs/performance.md), so the checked paths are the timed runs
+if "--xla_cpu_max_isa" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()
+
+import harness  # noqa: E402  (next: host devices and x64 before JAX starts)
+from harness import jax_runner, log, measure, write_json
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import ompl_peer  # noqa: E402
+from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa: E402
+from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
+from iapf_jax.io.config import config_dir  # noqa: E402
+from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
+from iapf_jax.shortest import require_geometry  # noqa: E402
+from iapf_jax.types import pad_env, stack_envs  # noqa: E402
+from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
+
+import tomllib  # noqa: E402
+
+MODES = {  # worlds per family, repeats of the APF timing, OMPL budget (s)
+    "smoke": dict(per_family=2, repeats=1),
+    "quick": dict(per_family=25, repeats=3),
+    "full": dict(per_family=125, repeats=3),
+}
+TOL = 0.01  # every planner's goal tolerance (the paper's)
+
+
+@dataclasses.dataclass
+class Outcome:
+    """One planner on every world: (W,) arrays and the timing."""
+
+    reached: np.ndarray
+    clearance: np.ndarray
+    length: np.ndarray
+    paths: list
+    plans_per_s: float
+    compile_s: float
+    cores: int
+
+
+def paper_params(env_name: str) -> tuple[Params, int]:
+    raw = dict(tomllib.loads((config_dir("paper") / f"{env_name}.toml").read_text())["params"])
+    max_steps = int(raw.pop("max_steps"))
+    return Params(**{k: float(v) for k, v in raw.items()}), max_steps
+
+
+def load_suite(args) -> tuple[list, dict]:
+    suite = Path(args.suite or f"benchmarks/out/suite-{args.mode}-s{args.seed}")
+    if not suite.exists():
+        fams = list(FAMILIES)
+        n = MODES[args.mode]["per_family"]
+        log(f"generating {len(fams) * n} worlds ({', '.join(fams)}) into {suite} ...")
+        t = time.perf_counter()
+        write_suite(generate(fams, n, args.seed), suite)
+        log(f"  {time.perf_counter() - t:.1f} s (shortest paths included)")
+    worlds, index = read_suite(suite)
+    log(f"suite {suite}: {len(worlds)} worlds, {len(set(index['family']))} families")
+    return worlds, index
+
+
+def run_apf(worlds, method: str, params: Params, max_steps: int, repeats: int) -> Outcome:
+    dt = jnp.float64
+    starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
+    env = stack_envs([w.env(dt) for w in worlds])
+    params = Params(*(jnp.asarray(v, dt) for v in params))
+    opts = Options(method=method, max_steps=max_steps)
+    jax.clear_caches()  # each planner's own compile time, not the program of the planner before it
+    runner = jax_runner(plan_batch, (starts, params, env), options=opts)
+    timing = measure({"apf": runner}, repeats)["apf"]
+    res = timing.result
+    # the paths: the same runs again, recorded (vmap over worlds, in chunks), then checked segment by segment
+    rec = Options(method=method, max_steps=max_steps, record=True)
+    one = jax.jit(jax.vmap(lambda s, e: _check_path(plan(s, params, e, rec), e)))
+    clear, length, paths = [], [], []
+    for lo in range(0, len(worlds), 100):
+        chunk = jax.tree.map(lambda x, lo=lo: x[lo : lo + 100], (starts, env))
+        c, ln, traj, steps = one(*chunk)
+        clear.append(np.asarray(c))
+        length.append(np.asarray(ln))
+        paths += [np.asarray(t[: int(k) + 1]) for t, k in zip(traj, steps)]
+    steps = np.asarray(res.steps)
+    assert np.array_equal(steps, np.array([len(p) - 1 for p in paths])), "the recorded runs differ from the batch"
+    return Outcome(
+        reached=np.asarray(res.status) == Status.REACHED,
+        clearance=np.concatenate(clear),
+        length=np.concatenate(length),
+        paths=paths,
+        plans_per_s=len(worlds) / timing.median_s,
+        compile_s=timing.compile_s,
+        cores=len(jax.devices()),
+    )
+
+
+def _check_path(res, env):
+    count = res.steps + 1
+    return path_clearance(res.trajectory, count, env), polyline_length(res.trajectory, count), res.trajectory, res.steps
+
+
+@jax.jit
+def _polyline_check(points, count, env):
+    return path_clearance(points, count, env), polyline_length(points, count)
+
+
+def _padded(path: np.ndarray) -> tuple[np.ndarray, int]:
+    """``path`` padded with its last point to a power of two (few shapes, few compiles), and its length."""
+    size = 1 << max(int(np.ceil(np.log2(len(path)))), 1)
+    return np.concatenate([path, np.repeat(path[-1:], size - len(path), axis=0)]), len(path)
+
+
+def env_of(world, n: int = 64):
+    """The world's float64 Env padded to a multiple of ``n`` obstacles (one compile per size)."""
+    size = -(-max(len(world.obstacles), 1) // n) * n
+    return pad_env(world.env(jnp.float64), size)
+
+
+def run_ompl(worlds, planner: str, budget_s: float) -> Outcome:
+    reached, clear, length, paths, seconds = [], [], [], [], 0.0
+    for w in worlds:
+        r = ompl_peer.plan(w.start, w.goal, w.obstacles, w.robot_radius, planner, budget_s, TOL)
+        seconds += r.seconds
+        ok = r.solved and len(r.path) > 0 and np.hypot(*(r.path[-1] - w.goal)) < TOL
+        path = r.path if len(r.path) else w.start[None]
+        c, ln = _polyline_check(*_padded(path), env_of(w))
+        clear.append(float(c))
+        length.append(float(ln))
+        reached.append(ok)
+        paths.append(path)
+    return Outcome(
+        reached=np.array(reached),
+        clearance=np.array(clear),
+        length=np.array(length),
+        paths=paths,
+        plans_per_s=len(worlds) / seconds,
+        compile_s=0.0,
+        cores=1,
+    )
+
+
+def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: str) -> dict:
+    feasible = where & (index["feasible"] == "feasible")
+    success = out.reached & (out.clearance > 0)
+    ratio = out.length / index["shortest_lower"]
+    ok = feasible & success
+    q = (lambda p: float(np.quantile(ratio[ok], p))) if ok.any() else (lambda p: None)
+    return {
+        "planner": name,
+        "family": family,
+        "worlds": int(where.sum()),
+        "feasible": int(feasible.sum()),
+        "success": float(success[feasible].mean()) if feasible.any() else None,
+        "collision": float((out.clearance[where] <= 0).mean()),
+        "reached_but_collided": int((out.reached & (out.clearance <= 0) & where).sum()),
+        "ratio_median": q(0.5),
+        "ratio_p90": q(0.9),
+        "plans_per_s": out.plans_per_s,
+        "compile_s": out.compile_s,
+        "cores": out.cores,
+    }
+
+
+def markdown(rows: list[dict], meta: dict) -> str:
+    lines = [
+        f"Suite benchmark ({meta['mode']}): {meta['worlds']} worlds in {meta['families']} families, seed "
+        f"{meta['seed']}; {meta['cpu_model']}, {meta['cores']} cores, JAX {meta['jax']}, OMPL {meta['ompl_checker']}; "
+        f"RRT* budget {meta['ompl_time_s']} s per plan. Regenerate: `{meta['command']}`.",
+        "",
+        "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | compile s |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+
+    def f(x, fmt):
+        return "-" if x is None else format(x, fmt)
+
+    for r in rows:
+        if r["family"] != "all":
+            continue
+        lines.append(
+            f"| {r['planner']} | {f(r['success'], '.1%')} | {f(r['collision'], '.1%')} | "
+            f"{f(r['ratio_median'], '.3f')}, {f(r['ratio_p90'], '.3f')} | {r['plans_per_s']:,.0f} | {r['cores']} | "
+            f"{r['compile_s']:.1f} |"
+        )
+    fams = sorted({r["family"] for r in rows} - {"all"})
+    planners = list(dict.fromkeys(r["planner"] for r in rows))
+    lines += ["", "Success by family:", "", "| family | " + " | ".join(planners) + " |"]
+    lines.append("|---" * (len(planners) + 1) + "|")
+    by = {(r["planner"], r["family"]): r for r in rows}
+    for fam in fams:
+        cells = [f(by[(p, fam)]["success"], ".0%") for p in planners]
+        lines.append(f"| {fam} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figures(outcomes: dict, worlds, index, folder: Path, mode: str) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    feasible = index["feasible"] == "feasible"
+    success = {k: (o.reached & (o.clearance > 0))[feasible] for k, o in outcomes.items()}
+    made = []
+    fig = plotting.success_curve_figure(
+        index["density"][feasible], success, "obstacle area / field area", title=f"success against density ({mode})"
+    )
+    made.append(plotting.save(fig, folder / f"suite-{mode}-success.png"))
+    ratios = {}
+    for k, o in outcomes.items():
+        ok = feasible & o.reached & (o.clearance > 0)
+        ratios[k] = o.length[ok] / index["shortest_lower"][ok]
+    made.append(plotting.save(plotting.ratio_histogram_figure(ratios), folder / f"suite-{mode}-ratios.png"))
+    picks = [int(np.flatnonzero(index["family"] == fam)[0]) for fam in dict.fromkeys(index["family"])]
+    params, max_steps = paper_params("e6")
+    problems = [world_problem(worlds[i], params, max_steps) for i in picks]
+    paths = [{k: o.paths[i] for k, o in outcomes.items()} for i in picks]
+    titles = [f"{worlds[i].name} ({index['feasible'][i]})" for i in picks]
+    made.append(plotting.save(plotting.paths_figure(problems, paths, titles), folder / f"suite-{mode}-worlds.png"))
+    return made
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    harness.add_mode_flags(ap)
+    ap.add_argument("--out", required=True, help="JSON results (a markdown table is written beside it)")
+    ap.add_argument("--suite", help="suite folder (default: benchmarks/out/suite-<mode>-s<seed>; made if missing)")
+    ap.add_argument("--seed", type=int, default=2026, help="suite seed (default %(default)s)")
+    ap.add_argument("--ompl-time", type=float, default=0.2, help="RRT* budget per plan, s (default %(default)s)")
+    ap.add_argument("--ompl-cap", type=float, default=2.0, help="RRTConnect's most time per plan, s")
+    ap.add_argument("--figures", default="benchmarks/figures", help="folder for the figures")
+    args = ap.parse_args(argv)
+    args.mode = harness.mode_of(args)
+    require_geometry()
+    if not ompl_peer.available():
+        sys.exit("suite_bench: OMPL is missing: pip install -e '.[bench]'")
+    ompl_peer.setup(args.seed)
+    meta = harness.machine_info(mode=args.mode)
+    t_all = time.perf_counter()
+    worlds, index = load_suite(args)
+    repeats = MODES[args.mode]["repeats"]
+    outcomes: dict[str, Outcome] = {}
+    e6, steps = paper_params("e6")
+    outcomes["tapf"] = run_apf(worlds, "tapf", e6, steps, repeats)
+    for name in ("e1", "e4", "e6"):
+        p, steps = paper_params(name)
+        outcomes[f"iapf_{name}"] = run_apf(worlds, "iapf", p, steps, repeats)
+    for k, o in outcomes.items():
+        ok = np.mean(o.reached & (o.clearance > 0))
+        log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")
+    outcomes["rrtconnect"] = run_ompl(worlds, "rrtconnect", args.ompl_cap)
+    log(f"rrtconnect: {outcomes['rrtconnect'].plans_per_s:,.1f} plans/s")
+    outcomes["rrtstar"] = run_ompl(worlds, "rrtstar", args.ompl_time)
+    log(f"rrtstar: {outcomes['rrtstar'].plans_per_s:,.1f} plans/s")
+    rows = []
+    fams = ["all", *dict.fromkeys(index["family"])]
+    for name, o in outcomes.items():
+        for fam in fams:
+            where = np.ones(len(worlds), bool) if fam == "all" else index["family"] == fam
+            rows.append(summarize(name, o, index, where, fam))
+    meta.update(
+        worlds=len(worlds),
+        families=len(fams) - 1,
+        seed=args.seed,
+        ompl_checker=ompl_peer.CHECKER,
+        ompl_time_s=args.ompl_time,
+        ompl_cap_s=args.ompl_cap,
+        command="python benchmarks/suite_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        wall_s=round(time.perf_counter() - t_all, 1),
+        shortest_gap_max=float(np.nanmax(index["shortest_upper"] / index["shortest_lower"] - 1)),
+    )
+    out = Path(args.out)
+    write_json(out, {"meta": meta, "rows": rows})
+    md = out.with_suffix(".md")
+    md.write_text(markdown(rows, meta))
+    log(f"wrote {md}")
+    print(md.read_text())
+    for p in figures(outcomes, worlds, index, Path(args.figures), args.mode):
+        log(f"wrote {p}")
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # skip the interpreter's teardown: ompl's nanobind bindings report (harmless) leaks there
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""Exact segment-disc checks: against dense sampling, the case point checks miss, masks, jit and vmap."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from iapf_jax.collision import path_clearance, polyline_length, segment_clearances
+from iapf_jax.types import make_env, pad_env
+
+
+def _dense(points, env, n=2001):
+    """Least clearance over n samples per segment (an upper bound of the exact one)."""
+    t = np.linspace(0, 1, n)[:, None]
+    c = np.asarray(env.obstacles)
+    r = np.asarray(env.obstacle_radius) + float(env.robot_radius)
+    best = np.inf
+    for a, b in zip(points[:-1], points[1:]):
+        q = a + t * (b - a)
+        best = min(best, np.min(np.hypot(q[:, None, 0] - c[:, 0], q[:, None, 1] - c[:, 1]) - r))
+    return best
+
+
+def test_a_step_across_a_disc_edge_collides_though_both_points_are_clear():
+    env = make_env([10.0, 0.0], [[5.0, 0.0, 0.2]], dtype=jnp.float64)
+    a, b = jnp.array([4.7, 0.15]), jnp.array([5.3, 0.15])  # both 0.3 from the centre, the chord 0.15
+    points_clear = min(float(jnp.hypot(*(p - env.obstacles[0])) - 0.2) for p in (a, b))
+    assert points_clear > 0
+    assert float(segment_clearances(a, b, env)[0]) == np.float64(0.15 - 0.2)
+    assert float(path_clearance(jnp.stack([a, b]), 2, env)) < 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_exact_clearance_matches_dense_sampling(seed):
+    rng = np.random.default_rng(seed)
+    env = make_env([10.0, 5.0], rng.uniform(0, 10, (5, 2)), rng.uniform(0, 1, 5), rng.uniform(0, 0.3), jnp.float64)
+    pts = rng.uniform(0, 10, (6, 2))
+    exact = float(path_clearance(jnp.asarray(pts), 6, env))
+    dense = _dense(pts, env)
+    seg = max(np.hypot(*np.diff(pts, axis=0).T))
+    assert exact <= dense + 1e-12
+    assert dense - exact <= seg / 2000 + 1e-12  # sampling misses at most half a sample spacing
+
+
+def test_count_masks_and_padding():
+    env = make_env([10.0, 5.0], [[5.0, 5.0, 1.0]], dtype=jnp.float64)
+    pts = jnp.array([[0.0, 7.0], [10.0, 7.0], [5.0, 5.0], [0.0, 0.0]])  # the third point is on the disc
+    assert float(path_clearance(pts, 2, env)) == 1.0
+    assert float(path_clearance(pts, 3, env)) == -1.0
+    assert float(path_clearance(pts, 1, env)) == float(np.hypot(5, 2) - 1)  # one point: measured as a point
+    assert float(path_clearance(pts[:1], 1, env)) == float(np.hypot(5, 2) - 1)
+    padded = pad_env(env, 4)
+    assert float(path_clearance(pts, 3, padded)) == -1.0
+    none = pad_env(make_env([10.0, 5.0], dtype=jnp.float64), 2)
+    assert float(path_clearance(pts, 4, none)) == np.inf
+    assert float(polyline_length(pts, 3)) == 10.0 + float(np.hypot(5, 2))
+    assert float(polyline_length(pts, 1)) == 0.0
+
+
+def test_jit_equals_eager_and_vmap_equals_the_loop():
+    rng = np.random.default_rng(3)
+    env = pad_env(make_env([10.0, 5.0], rng.uniform(0, 10, (4, 2)), rng.uniform(0, 1, 4), dtype=jnp.float64), 6)
+    paths = jnp.asarray(rng.uniform(0, 10, (5, 7, 2)))
+    counts = jnp.array([1, 2, 4, 7, 7])
+    loop = [float(path_clearance(p, c, env)) for p, c in zip(paths, counts)]
+    jitted = [float(jax.jit(path_clearance)(p, c, env)) for p, c in zip(paths, counts)]
+    mapped = jax.vmap(path_clearance, in_axes=(0, 0, None))(paths, counts, env)
+    assert loop == jitted == np.asarray(mapped).tolist()
