@@ -30,12 +30,13 @@ def path_clearance(points: Array, count: Array | int, env: Env) -> Array:
     collides (the planner's rule: on or inside an obstacle is a collision).
     inf when there are no (unmasked) obstacles.
     """
+    count = jnp.asarray(count, jnp.int32)
     if points.shape[0] == 1:
         points = jnp.concatenate([points, points])
     a, b = points[:-1], points[1:]
-    seg = jnp.arange(points.shape[0] - 1) < count - 1
+    seg = jnp.arange(points.shape[0] - 1, dtype=jnp.int32) < count - 1
     b = jnp.where(seg[:, None], b, a)  # a segment past the end collapses to its first point
-    first = jnp.arange(points.shape[0] - 1) < jnp.maximum(count - 1, 1)
+    first = jnp.arange(points.shape[0] - 1, dtype=jnp.int32) < jnp.maximum(count - 1, 1)
     per = jnp.min(_clearances(a, b, env), axis=1, initial=jnp.inf)
     return jnp.min(jnp.where(first, per, jnp.inf), initial=jnp.inf)
 
@@ -54,5 +55,6 @@ def _clearances(a: Array, b: Array, env: Env) -> Array:
 
 def polyline_length(points: Array, count: Array | int) -> Array:
     """Length of the polyline ``points[:count]`` ((T, 2); the rest ignored)."""
+    count = jnp.asarray(count, jnp.int32)
     step = norm2(points[1:, 0] - points[:-1, 0], points[1:, 1] - points[:-1, 1])
-    return jnp.sum(jnp.where(jnp.arange(points.shape[0] - 1) < count - 1, step, 0.0))
+    return jnp.sum(jnp.where(jnp.arange(points.shape[0] - 1, dtype=jnp.int32) < count - 1, step, 0.0))

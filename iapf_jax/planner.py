@@ -115,6 +115,8 @@ class State(NamedTuple):
     anchor_y: Array  # ()
     traj: Array  # (max_steps + 1, 2) or (0, 2)
     forces: Array  # (max_steps, 4) or (0, 4)
+    virt: Array  # (K, 2) virtual obstacles (a method with ``escape`` K; else (0, 2))
+    n_virt: Array  # () int32 virtual obstacles placed
 
     @property
     def q(self) -> Array:
@@ -161,12 +163,21 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
     if options.force == "eq22" and method.closed_form is None:
         raise ValueError(f"force='eq22' is a closed form of the iapf method; method {options.method!r} has none")
     u = pot.repulsive_fn(params, env, options.method, options.obstacle_loop)
+    u_virtual = pot.virtual_fn(params, env, method.goal_fade) if method.escape else None
 
-    def repulsion(x, y):
+    def repulsion(x, y, virt=None, n_virt=None):
+        """(F_rep,x, F_rep,y, min S of the real obstacles) at (x, y), with the virtual obstacles if given."""
         if options.force == "eq22":
             f_rep = method.closed_form(jnp.stack([x, y]), params, env)
             return f_rep[0], f_rep[1], u(x, y)[1]
-        (gx, gy), min_s = jax.grad(u, argnums=(0, 1), has_aux=True)(x, y)
+        total = u
+        if u_virtual is not None and virt is not None:
+
+            def total(x, y):
+                value, min_s = u(x, y)
+                return value + u_virtual(x, y, virt, n_virt), min_s
+
+        (gx, gy), min_s = jax.grad(total, argnums=(0, 1), has_aux=True)(x, y)
         return -gx, -gy, min_s
 
     with_aux = method.aux and options.aux
@@ -188,10 +199,13 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
     """
     repulsion, forces = _force_fns(params, env, options, rules)
     window_dist = options.trap_ratio * options.trap_window * params.c
+    method = pot.get_method(options.method)
+    n_escape = method.escape
 
     def init(start: Array) -> State:
         dtype = start.dtype
-        rx, ry, min_s = repulsion(start[0], start[1])
+        virt, n_virt = jnp.zeros((n_escape, 2), dtype), jnp.zeros((), jnp.int32)
+        rx, ry, min_s = repulsion(start[0], start[1], virt, n_virt)
         n_traj = options.max_steps + 1 if options.record else 0
         n_force = options.max_steps if options.record else 0
         return State(
@@ -208,6 +222,8 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             anchor_y=start[1],
             traj=jnp.zeros((n_traj, 2), dtype).at[:1].set(start),
             forces=jnp.zeros((n_force, 4), dtype),
+            virt=virt,
+            n_virt=n_virt,
         )
 
     def step(st: State) -> State:
@@ -218,14 +234,23 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         dgoal = pot.norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
         trapped = check_trap & (pot.norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
+        virt, n_virt = st.virt, st.n_virt
+        if n_escape:
+            # settling at the goal is no trap; elsewhere a trap places a virtual obstacle while any is left
+            trapped = trapped & (dgoal >= 2 * params.c)
+            escape = running & trapped & (n_virt < n_escape)
+            trapped = trapped & (n_virt >= n_escape)
+            virt = jnp.where(escape, virt.at[jnp.minimum(n_virt, n_escape - 1)].set(jnp.stack([x, y])), virt)
+            n_virt = n_virt + escape.astype(jnp.int32)
         # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf))
         finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew)
         status = jnp.where(running, stop_status(st.steps, dgoal, clear, trapped, finite, params, options), st.status)
         move = status == Status.RUNNING
         hx, hy = rules.heading(fx, fynew)
-        x_new = jnp.where(move, x + params.c * hx, x)
-        y_new = jnp.where(move, y + params.c * hy, y)
-        rx, ry, min_s = repulsion(x_new, y_new)  # for the next step (see State)
+        length = jnp.minimum(params.c, dgoal) if method.goal_step else params.c
+        x_new = jnp.where(move, x + length * hx, x)
+        y_new = jnp.where(move, y + length * hy, y)
+        rx, ry, min_s = repulsion(x_new, y_new, virt, n_virt)  # for the next step (see State)
         steps = st.steps + move.astype(jnp.int32)
         traj, force_trace = st.traj, st.forces
         if options.record:
@@ -247,6 +272,8 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             anchor_y=jnp.where(running & check_trap, y, st.anchor_y),
             traj=traj,
             forces=force_trace,
+            virt=virt,
+            n_virt=n_virt,
         )
 
     def finish(st: State) -> Result:

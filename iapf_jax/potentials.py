@@ -124,12 +124,24 @@ class Method:
       aux: whether the auxiliary force v (eq 18) applies (``Options.aux``).
       closed_form: ``force(q (2,), params, env) -> (2,)``, the force of
         ``Options(force="eq22")``; None if the method has none.
+      goal_fade: kappa > 0 multiplies the repulsion by d^2 / (d^2 + kappa^2),
+        d the goal distance, so the goal is an equilibrium of the field (its
+        force vanishes there and the attraction dominates near it); 0: off.
+      goal_step: a move is min(c, goal distance) long, not c, so a run with
+        the tolerance stop off converges to the goal instead of circling it.
+      escape: virtual obstacles a run may place: when the trapped test fires,
+        a point obstacle is put where the robot is (its repulsion pushes the
+        robot out of the local minimum; it is not an obstacle for collisions)
+        and the run goes on; TRAPPED only once all are placed. 0: off.
     """
 
     name: str
     terms: Callable[[Params, Env], TermFn]
     aux: bool = False
     closed_form: Callable[[Array, Params, Env], Array] | None = None
+    goal_fade: float = 0.0
+    goal_step: bool = False
+    escape: int = 0
 
 
 METHODS: dict[str, Method] = {}
@@ -197,14 +209,51 @@ def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = Fals
     return jnp.asarray(total), jnp.asarray(min_s)
 
 
+def goal_fade(x: Array, y: Array, env: Env, kappa: float) -> Array:
+    """d^2 / (d^2 + kappa^2) for the goal distance d of (x, y): 0 at the goal, -> 1 far from it."""
+    d2 = (x - env.goal[0]) ** 2 + (y - env.goal[1]) ** 2
+    return d2 / (d2 + kappa * kappa)
+
+
 def repulsive_fn(params: Params, env: Env, method: str = "iapf", obstacle_loop: str = "vectorized"):
     """Returns ``u(x, y) -> (U_rep, min surface distance)`` for one run, run constants hoisted.
 
     ``u`` takes the two coordinates as separate scalars (see :func:`norm2`).
+    A method's ``goal_fade`` multiplies U_rep by :func:`goal_fade`.
     """
-    term = get_method(method).terms(params, env)
+    m = get_method(method)
+    term = m.terms(params, env)
     unroll = unrolls(env.obstacles.shape[0], obstacle_loop)
-    return lambda x, y: obstacle_sum(x, y, env, term, unroll)
+    if not m.goal_fade:
+        return lambda x, y: obstacle_sum(x, y, env, term, unroll)
+
+    def faded(x, y):
+        u, min_s = obstacle_sum(x, y, env, term, unroll)
+        return goal_fade(x, y, env, m.goal_fade) * u, min_s
+
+    return faded
+
+
+# I-APF+'s virtual obstacles: point obstacles with the I-APF term of this radius
+# of influence (the run's eta and m), small beside the paper's r = 4 so that
+# they fill the local minimum they are put in without reshaping the whole field.
+VIRTUAL_RADIUS = 0.5
+
+
+def virtual_fn(params: Params, env: Env, kappa: float):
+    """``u(x, y, points (K, 2), count) -> U`` of the first ``count`` virtual point obstacles (faded by ``kappa``)."""
+
+    def u(x, y, points, count):
+        # a Python loop (elementwise work in a fixed order, as the unrolled obstacle_sum): the same
+        # rounding in a batched and a single run, so the pool equals plan bit for bit
+        total = jnp.zeros((), x.dtype)
+        for k in range(points.shape[0]):
+            s = norm2(x - points[k, 0], y - points[k, 1])
+            term = safe_mask(k < count, lambda d: iapf_repulsive_terms(d, VIRTUAL_RADIUS, params.eta, params.m), s)
+            total = total + term
+        return goal_fade(x, y, env, kappa) * total if kappa else total
+
+    return u
 
 
 def repulsive_potential(q: Array, params: Params, env: Env, method: str = "iapf") -> Array:
@@ -258,3 +307,8 @@ def iapf_repulsive_force_eq22(q: Array, params: Params, env: Env) -> Array:
 
 register_method(Method("iapf", _iapf_terms, aux=True, closed_form=iapf_repulsive_force_eq22))
 register_method(Method("tapf", _tapf_terms))
+# Our variant for arbitrary maps (docs/any-map.md): I-APF whose goal is an
+# equilibrium, whose steps shorten at the goal, and which escapes traps.
+GOAL_FADE = 0.5
+ESCAPES = 8
+register_method(Method("iapf_plus", _iapf_terms, aux=True, goal_fade=GOAL_FADE, goal_step=True, escape=ESCAPES))

@@ -1,13 +1,25 @@
-"""``iapf run CONFIG...``: plan the path of each config; a table, JSON lines and/or a figure."""
+"""``iapf run CONFIG...``: plan the path of each config; a table, JSON lines and/or a figure.
+
+``--planner paper`` (the default) is the paper's planner with each config's
+gains; ``--planner best`` is the mode for arbitrary maps (I-APF+ with the
+default gain portfolio and shortcutting, :mod:`iapf_jax.portfolio`). Configs
+of different obstacle counts are padded to the largest, so a list of configs
+compiles once per step limit.
+"""
 
 from __future__ import annotations
 
 import sys
 
+import jax.numpy as jnp
+import numpy as np
+
 from .. import plotting
+from ..collision import polyline_length
 from ..io.config import load_config
 from ..planner import plan, plan_path
-from ..types import Options
+from ..portfolio import PortfolioOptions, default_gains, plan_portfolio
+from ..types import GAINS, Options, Status, pad_env, stack_envs
 from .common import (
     add_cache,
     UsageError,
@@ -16,12 +28,14 @@ from .common import (
     add_precision,
     check_figure_path,
     dtype_of,
+    finite_or_none,
     format_table,
     parent,
 )
 from .common import dumps, result_record, set_precision
 
 _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]
+_BEST_COLUMNS = ["name", "planner", "status", "steps", "e_rg", "d_trav", "length", "final"]
 
 
 def add_parser(sub) -> None:
@@ -31,25 +45,56 @@ def add_parser(sub) -> None:
     ]
     p = sub.add_parser("run", help="plan the path of each config", parents=parents)
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s)")
+    p.add_argument(
+        "--planner",
+        choices=["paper", "best"],
+        default="paper",
+        help="paper: the paper's planner with the config's gains (default); best: for arbitrary maps "
+        "(I-APF+, a gain portfolio, shortcutting; the config's tol and max_steps, the portfolio's gains)",
+    )
+    p.add_argument("--path", action="store_true", help="with --json: add the path ([[x, y], ...]) and its length")
     p.add_argument("--plot", metavar="PATH", help="draw the path(s) to PATH (.png, .pdf or .svg)")
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
     set_precision(args.precision)
+    if args.path and not args.json:
+        raise UsageError("--path: needs --json (the path is a field of each JSON line)")
+    if args.planner == "best" and (args.method != "iapf" or args.no_aux):
+        raise UsageError("--planner best: picks its own method; drop --method and --no-aux")
     problems = [load_config(p, dtype_of(args.precision)) for p in args.configs]
     if args.plot:
         check_figure_path(args.plot, "--plot")
-    rows, trajs = [], []
+    if args.planner == "best":
+        rows, paths = _run_best(args, problems)
+    else:
+        rows, paths = _run_paper(args, problems)
+    if not args.json:
+        print(format_table(rows, _BEST_COLUMNS if args.planner == "best" else _COLUMNS))
+    if args.plot:
+        if args.planner == "best":
+            label = "best"
+        else:
+            label = args.method.upper() + ("" if args.method == "tapf" or not args.no_aux else " (no v)")
+        plotting.save(plotting.paths_figure(problems, [{label: t} for t in paths]), args.plot)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def _run_paper(args, problems):
+    n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
+    rows, paths = [], []
     for path, prob in zip(args.configs, problems):
         opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps)
-        if args.plot:  # buffers sized to the run, not to max_steps
+        env = pad_env(prob.env, n_obs)  # one compile for all the configs (padding changes no result)
+        if args.plot or args.path:  # buffers sized to the run, not to max_steps
             try:
-                res = plan_path(prob.start, prob.params, prob.env, opts)
+                res = plan_path(prob.start, prob.params, env, opts)
             except ValueError as err:
-                raise UsageError(f"--plot {args.plot}: {path}: {err}") from None
+                raise UsageError(f"{path}: {err}") from None
         else:
-            res = plan(prob.start, prob.params, prob.env, opts)
+            res = plan(prob.start, prob.params, env, opts)
         row = {
             "config": str(path),
             "name": prob.name,
@@ -58,15 +103,50 @@ def main(args) -> int:
             "precision": args.precision,
             **result_record(res),
         }
-        rows.append(row)
         if res.trajectory is not None:
-            trajs.append(res.trajectory[: int(res.steps) + 1])
+            traj = np.asarray(res.trajectory[: int(res.steps) + 1])
+            paths.append(traj)
+            if args.path:
+                row["path"] = traj.tolist()
+                row["length"] = finite_or_none(polyline_length(jnp.asarray(traj), len(traj)))
+        rows.append(row)
         if args.json:
             print(dumps(row), flush=True)
-    if not args.json:
-        print(format_table(rows, _COLUMNS))
-    if args.plot:
-        label = args.method.upper() + ("" if args.method == "tapf" or not args.no_aux else " (no v)")
-        plotting.save(plotting.paths_figure(problems, [{label: t} for t in trajs]), args.plot)
-        print(f"wrote {args.plot}", file=sys.stderr)
-    return 0
+    return rows, paths
+
+
+def _run_best(args, problems):
+    dtype = dtype_of(args.precision)
+    env = stack_envs([p.env for p in problems])
+    starts = jnp.stack([jnp.asarray(p.start, dtype) for p in problems])
+    tol = jnp.stack([jnp.asarray(p.params.tol, dtype) for p in problems])
+    opts = Options(method="iapf_plus", max_steps=max(p.max_steps for p in problems))
+    gains = default_gains(dtype)
+    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol)
+    rows, paths = [], []
+    for i, (path, prob) in enumerate(zip(args.configs, problems)):
+        poly = np.asarray(res.points[i][: int(res.n_points[i])])
+        won = int(res.winner[i])
+        final = poly[-1] if len(poly) else np.asarray(prob.start)
+        goal = np.asarray(prob.env.goal)
+        row = {
+            "config": str(path),
+            "name": prob.name,
+            "planner": "best",
+            "method": "iapf_plus",
+            "precision": args.precision,
+            "status": Status(int(res.status[i])).label,
+            "steps": int(res.steps[i, won]) if won >= 0 else int(res.steps[i, 0]),
+            "e_rg": finite_or_none(np.hypot(*(final - goal))) if won >= 0 else None,
+            "d_trav": finite_or_none(res.d_trav[i]),
+            "length": finite_or_none(res.length[i]),
+            "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in (*GAINS, "c")} if won >= 0 else None,
+            "final": [float(final[0]), float(final[1])],
+        }
+        if args.path:
+            row["path"] = poly.tolist()
+        rows.append(row)
+        paths.append(poly if len(poly) else np.asarray(prob.start)[None])
+        if args.json:
+            print(dumps(row), flush=True)
+    return rows, paths

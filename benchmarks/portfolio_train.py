@@ -1,0 +1,129 @@
+"""Chooses the default gain portfolio of ``--planner best`` on a *training* suite (never the evaluation suite).
+
+    python benchmarks/portfolio_train.py [--quick] --out benchmarks/portfolio_train.json
+
+Every candidate gain set (a grid over xi, m, n_aux and c; eta = 2 and r = 4
+as in the paper) plans every world of a training suite (seed 7, all families,
+with I-APF+ and shortcutting: ``iapf_jax.portfolio.score_gains``), giving a
+worlds x candidates matrix of path length / shortest path (inf: no
+collision-free path). A greedy pass then builds the portfolio: each time it
+adds the candidate that most lowers the sum over worlds of the best ratio so
+far (a world no chosen set solves counts as ``--penalty``), and stops at
+``--k`` sets. Prints the table and the Python literal of
+``iapf_jax.portfolio.DEFAULT_PORTFOLIO``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import time
+from pathlib import Path
+
+if "--xla_cpu_max_isa" not in os.environ.get("XLA_FLAGS", ""):  # float64 as iapf sets it (see suite_bench.py)
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()
+
+import harness  # noqa: E402  (host devices and x64 before JAX starts)
+from harness import log, write_json  # noqa: E402
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from iapf_jax import Options, Params  # noqa: E402
+from iapf_jax.io.suite import read_suite, write_suite  # noqa: E402
+from iapf_jax.portfolio import PortfolioOptions, score_gains  # noqa: E402
+from iapf_jax.types import stack_envs  # noqa: E402
+from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
+
+GRID = {
+    "xi": [0.1, 0.21, 0.4],
+    "m": [1.0, 6.0],
+    "n_aux": [1.0, 3.0, 10.0],
+    "c": [0.01, 0.02],
+}
+FIXED = {"eta": 2.0, "r": 4.0, "n_adapt": 1.0, "tol": 0.01}
+
+
+def candidates() -> list[dict]:
+    keys = list(GRID)
+    return [dict(zip(keys, v), **FIXED) for v in itertools.product(*(GRID[k] for k in keys))]
+
+
+def greedy(ratio: np.ndarray, k: int, penalty: float) -> list[int]:
+    """Indices of up to ``k`` columns of ``ratio`` (W, C) chosen greedily to minimise sum_w min_chosen ratio."""
+    r = np.where(np.isfinite(ratio), ratio, penalty)
+    best = np.full(r.shape[0], penalty)
+    chosen: list[int] = []
+    for _ in range(k):
+        gain = [np.sum(np.minimum(best, r[:, j])) for j in range(r.shape[1])]
+        j = int(np.argmin(gain))
+        if j in chosen or gain[j] >= np.sum(best) - 1e-9:
+            break
+        chosen.append(j)
+        best = np.minimum(best, r[:, j])
+    return chosen
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="10 worlds per family instead of 25")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--seed", type=int, default=7, help="training suite seed (the evaluation suite uses 2026)")
+    ap.add_argument("--k", type=int, default=6, help="most gain sets in the portfolio")
+    ap.add_argument("--penalty", type=float, default=3.0, help="ratio counted for an unsolved world")
+    args = ap.parse_args(argv)
+    meta = harness.machine_info(mode="quick" if args.quick else "full")
+    per = 10 if args.quick else 25
+    suite = Path(f"benchmarks/out/suite-train-{per}-s{args.seed}")
+    if not suite.exists():
+        log(f"generating the training suite into {suite} ...")
+        write_suite(generate(list(FAMILIES), per, args.seed), suite)
+    worlds, index = read_suite(suite)
+    cands = candidates()
+    log(f"{len(worlds)} training worlds x {len(cands)} candidate gain sets")
+    dt = jnp.float64
+    starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
+    env = stack_envs([w.env(dt) for w in worlds])
+    gains = Params(**{f: jnp.asarray([c[f] for c in cands], dt) for f in Params._fields})
+    t = time.perf_counter()
+    length = score_gains(starts, env, gains, Options(method="iapf_plus", max_steps=5000), PortfolioOptions())
+    log(f"scored in {time.perf_counter() - t:.0f} s")
+    ratio = length / index["shortest_lower"][:, None]
+    chosen = greedy(ratio, args.k, args.penalty)
+    rows = []
+    best = np.full(len(worlds), np.inf)
+    for j in chosen:
+        best = np.minimum(best, ratio[:, j])
+        ok = np.isfinite(best)
+        rows.append(
+            {
+                **cands[j],
+                "alone_success": float(np.isfinite(ratio[:, j]).mean()),
+                "portfolio_success": float(ok.mean()),
+                "portfolio_median": float(np.median(best[ok])),
+                "portfolio_p90": float(np.quantile(best[ok], 0.9)),
+            }
+        )
+        log(
+            f"+ xi={cands[j]['xi']} m={cands[j]['m']} n_aux={cands[j]['n_aux']} c={cands[j]['c']}: alone "
+            f"{rows[-1]['alone_success']:.1%}; portfolio of {len(rows)}: success {ok.mean():.1%}, "
+            f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}"
+        )
+    fields = Params._fields
+    literal = ",\n".join(f"        [{', '.join(repr(float(cands[j][f])) for f in fields)}]" for j in chosen)
+    print(f"DEFAULT_PORTFOLIO = np.array(\n    [\n{literal},\n    ]\n)")
+    write_json(
+        Path(args.out),
+        {
+            "meta": {**meta, "seed": args.seed, "worlds": len(worlds)},
+            "chosen": rows,
+            "candidates": cands,
+            "success_alone": np.isfinite(ratio).mean(0).tolist(),
+        },
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    main()

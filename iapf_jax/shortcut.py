@@ -1,0 +1,145 @@
+"""Shortcutting: a reached path made shorter by straight segments that stay clear of every obstacle.
+
+What OMPL's ``simplifySolution`` does for sampling planners, for APF paths and
+written for one path (``vmap`` it for many): the path is resampled to
+``size`` points, then a greedy pass walks from the start and jumps each time to
+the farthest later point that a collision-free segment reaches (exact
+segment-disc test, robot radius included: :mod:`iapf_jax.collision`). Each
+further pass resamples the new polyline (its corners kept) and jumps again,
+which lets the corners slide towards the obstacles they wrap. The result never
+collides: every segment it keeps was tested, with a ``margin`` of clearance.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .collision import _clearances
+from .potentials import norm2
+from .types import Array, Env
+
+DEFAULT_SIZE = 128
+DEFAULT_PASSES = 3
+# Least clearance of a kept segment, in the units of the world (a segment that
+# grazes an obstacle is refused, so rounding cannot turn it into a collision).
+DEFAULT_MARGIN = 1e-3
+
+
+class Shortcut(NamedTuple):
+    """A shortcut polyline.
+
+    Attributes:
+      points: (size, 2); the first ``n_points`` are the polyline (start first),
+        the rest repeat its last point.
+      n_points: () int32 vertices.
+      length: () its length.
+      ok: () bool; False when even the input path (resampled) was not clear by
+        ``margin``: then ``points`` is the resampled input, unshortened.
+    """
+
+    points: Array
+    n_points: Array
+    length: Array
+    ok: Array
+
+
+def _resample(points: Array, count: Array, size: int) -> Array:
+    """``size`` points along the polyline ``points[:count]`` ((T, 2)), start and end exact.
+
+    With ``count <= size`` every vertex is kept (exactly) and the other points
+    are spread evenly by arc length; otherwise ``size`` vertices are picked at
+    evenly spaced indices.
+    """
+    n = points.shape[0]
+    if n == 1:
+        return jnp.broadcast_to(points[0], (size, 2))
+    seg = norm2(points[1:, 0] - points[:-1, 0], points[1:, 1] - points[:-1, 1])
+    seg = jnp.where(jnp.arange(n - 1, dtype=jnp.int32) < count - 1, seg, 0.0)
+    at = jnp.concatenate([jnp.zeros(1, points.dtype), jnp.cumsum(seg)])  # arc position of each vertex
+    total = at[-1]
+    i = jnp.arange(size, dtype=jnp.int32)
+    at_pad = jnp.concatenate([at, jnp.full(max(size - n, 0), jnp.inf, at.dtype)])
+    verts = jnp.where(i < count, at_pad[i], jnp.inf)
+    n_fill = size - jnp.minimum(count, size)
+    dt = points.dtype
+    fill = jnp.where(i < n_fill, total * (i + 1).astype(dt) / (n_fill + 1).astype(dt), jnp.inf)
+    spread = jnp.sort(jnp.concatenate([verts, fill]))[:size]
+    pick = jnp.round(jnp.linspace(0.0, 1.0, size, dtype=dt) * (count - 1).astype(dt)).astype(jnp.int32)
+    pos = jnp.where(count <= size, spread, at[pick])
+    k = jnp.clip(jnp.searchsorted(at, pos, side="right") - 1, 0, jnp.maximum(count - 2, 0))
+    a, b = points[k], points[k + 1]
+    t = jnp.where(seg[k] > 0, (pos - at[k]) / jnp.where(seg[k] > 0, seg[k], 1.0), 0.0)
+    out = a + jnp.clip(t, 0.0, 1.0)[:, None] * (b - a)
+    return out.at[-1].set(points[jnp.maximum(count - 1, 0)])
+
+
+def _greedy(p: Array, env: Env, margin) -> tuple[Array, Array, Array]:
+    """The greedy pass on ``p`` (M, 2): (vertex indices (M,), count, ok)."""
+    m = p.shape[0]
+    a = jnp.repeat(p, m, axis=0)
+    b = jnp.tile(p, (m, 1))
+    clear = jnp.min(_clearances(a, b, env), axis=1, initial=jnp.inf).reshape(m, m)
+    later = jnp.arange(m, dtype=jnp.int32)[None, :] > jnp.arange(m, dtype=jnp.int32)[:, None]
+    visible = later & (clear > margin)
+    cols = jnp.arange(m, dtype=jnp.int32)
+    reach = jnp.max(jnp.where(visible, cols[None, :], jnp.int32(-1)), axis=1)  # farthest visible point from each
+
+    def body(carry):
+        i, k, out, ok = carry
+        j = reach[i]
+        ok = ok & (j > i)
+        j = jnp.where(j > i, j, jnp.int32(m - 1))
+        return j, k + 1, out.at[k].set(j), ok
+
+    out0 = jnp.zeros(m, jnp.int32)
+    i, k, out, ok = jax.lax.while_loop(
+        lambda c: (c[0] < m - 1) & (c[1] < m), body, (jnp.int32(0), jnp.int32(1), out0, jnp.bool_(True))
+    )
+    return out, k, ok
+
+
+def _polyline(p: Array, idx: Array, k: Array) -> Array:
+    """p[idx[:k]], the rest repeating its last point."""
+    v = p[idx]
+    return jnp.where(jnp.arange(p.shape[0], dtype=jnp.int32)[:, None] < k, v, v[k - 1])
+
+
+@functools.partial(jax.jit, static_argnames=("size", "passes"))
+def shortcut(
+    points: Array,
+    count: Array | int,
+    env: Env,
+    size: int = DEFAULT_SIZE,
+    passes: int = DEFAULT_PASSES,
+    margin: float = DEFAULT_MARGIN,
+) -> Shortcut:
+    """Shortcuts the polyline ``points[:count]`` ((T, 2), start first) in ``env``.
+
+    Args:
+      points, count: the path (e.g. ``Result.trajectory`` and ``steps + 1``).
+      env: the world (its robot radius inflates every disc; masked entries ignored).
+      size: points per pass (static); the cost is ``passes * size**2 * N`` segment tests.
+      passes: greedy passes (static, >= 1).
+      margin: least clearance of a kept segment.
+
+    Returns:
+      a :class:`Shortcut`; when ``ok`` is False, use the input path instead.
+    """
+    if passes < 1 or size < 2:  # static: raised while tracing
+        raise ValueError(f"shortcut: passes must be >= 1 and size >= 2, got passes={passes}, size={size}")
+    count = jnp.asarray(count, jnp.int32)
+    p = _resample(points, count, size)
+    idx, k, ok = _greedy(p, env, margin)
+    verts = _polyline(p, idx, k)
+    for _ in range(passes - 1):
+        p = _resample(verts, k, size)
+        idx, k_new, ok_new = _greedy(p, env, margin)
+        verts = jnp.where(ok_new, _polyline(p, idx, k_new), verts)
+        k = jnp.where(ok_new, k_new, k)
+    seg = norm2(verts[1:, 0] - verts[:-1, 0], verts[1:, 1] - verts[:-1, 1])
+    length = jnp.sum(jnp.where(jnp.arange(size - 1, dtype=jnp.int32) < k - 1, seg, 0.0))
+    return Shortcut(points=verts, n_points=k, length=length, ok=ok)

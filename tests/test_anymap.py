@@ -1,0 +1,189 @@
+"""The any-map planner: I-APF+ (goal equilibrium, converging steps, escape), shortcuts, portfolio, --planner best."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import iapf_jax as ia
+from iapf_jax import cli
+from iapf_jax import potentials as pot
+from iapf_jax.collision import path_clearance, polyline_length
+from iapf_jax.io.config import config_dir
+from iapf_jax.planner import force_terms
+from iapf_jax.portfolio import PortfolioOptions, plan_portfolio, score_gains
+from iapf_jax.shortcut import DEFAULT_MARGIN, shortcut
+from iapf_jax.worlds import generate, generate_world
+
+CFG = config_dir()
+
+
+def _tol_off(p):
+    return p.params._replace(tol=jnp.asarray(1e-12, jnp.float64))
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return ia.load_paper_problems(dtype=jnp.float64)
+
+
+def test_the_goal_is_an_equilibrium_of_iapf_plus_only(problems):
+    p = problems[5]  # E6: three obstacles around the goal
+    fx, fy, v, fynew, _, _ = force_terms(p.env.goal, p.params, p.env, ia.Options(method="iapf_plus"))
+    assert float(fx) == 0.0 and float(fynew) == 0.0
+    fx, fy, v, fynew, _, _ = force_terms(p.env.goal, p.params, p.env, ia.Options(method="iapf"))
+    assert abs(float(fx)) + abs(float(fynew)) > 1e-3  # the paper's field pushes the robot off its goal
+
+
+def test_with_the_tolerance_stop_off_iapf_plus_converges_on_e1_to_e6(problems):
+    opts = ia.Options(method="iapf_plus", max_steps=20_000)
+    for p in problems:
+        r = ia.plan(p.start, _tol_off(p), p.env, opts)
+        assert ia.Status(int(r.status)) == ia.Status.REACHED, p.name
+        assert float(jnp.hypot(*(r.final - p.env.goal))) < 1e-9, p.name
+    # the paper's reading circles the goal instead: never within 1e-9 of it
+    paper = [ia.plan(p.start, _tol_off(p), p.env, ia.Options(max_steps=20_000)) for p in problems]
+    assert all(ia.Status(int(r.status)) != ia.Status.REACHED for r in paper)
+
+
+def test_iapf_plus_converges_from_random_e6_starts(problems):
+    p = problems[5]
+    rng = np.random.default_rng(0)
+    starts = jnp.asarray(np.stack([np.zeros(40), rng.uniform(0.5, 9.5, 40)], axis=1))
+    res = ia.plan_batch(starts, _tol_off(p), p.env, ia.Options(method="iapf_plus", max_steps=20_000))
+    dist = np.hypot(*(np.asarray(res.final) - np.asarray(p.env.goal)).T)
+    reached = np.asarray(res.status) == ia.Status.REACHED
+    assert reached.all() and dist.max() < 1e-9
+    paper = ia.plan_batch(starts, p.params, p.env, ia.Options(max_steps=5000))
+    assert np.mean(np.asarray(paper.status) == ia.Status.REACHED) < 0.9  # the failure that motivated it
+
+
+def test_iapf_plus_in_the_pool_is_plan_bit_for_bit(problems):
+    p = problems[5]
+    rng = np.random.default_rng(1)
+    starts = jnp.asarray(np.stack([rng.uniform(0, 2, 24), rng.uniform(0.5, 9.5, 24)], axis=1))
+    opts = ia.Options(method="iapf_plus", max_steps=5000)
+    pool = ia.plan_batch(starts, p.params, p.env, opts)
+    for i in range(0, 24, 5):
+        one = ia.plan(starts[i], p.params, p.env, opts)
+        for f in ("status", "steps", "e_rg", "d_trav", "final"):
+            np.testing.assert_array_equal(np.asarray(getattr(pool, f))[i], np.asarray(getattr(one, f)), err_msg=f)
+
+
+def test_a_trap_places_virtual_obstacles_before_it_stops(problems):
+    # u_trap world 3 of seed 5: the paper's planner and I-APF+ without its escape are TRAPPED in the cup
+    w = generate_world("u_trap", 5, 3)
+    env, start, params = w.env(jnp.float64), jnp.asarray(w.start), problems[5].params
+    no_escape = dataclasses.replace(pot.METHODS["iapf_plus"], name="iapf_plus_no_escape_test", escape=0)
+    pot.METHODS.setdefault(no_escape.name, no_escape)
+    opts = {m: ia.Options(method=m, max_steps=5000) for m in ("iapf", "iapf_plus", no_escape.name)}
+    res = {m: ia.plan(start, params, env, o) for m, o in opts.items()}
+    assert ia.Status(int(res["iapf"].status)) == ia.Status.TRAPPED
+    assert ia.Status(int(res[no_escape.name].status)) == ia.Status.TRAPPED
+    assert ia.Status(int(res["iapf_plus"].status)) == ia.Status.REACHED
+    assert int(res["iapf_plus"].steps) > int(res[no_escape.name].steps)  # it went on where the other stopped
+    path = ia.plan_path(start, params, env, opts["iapf_plus"]).trajectory
+    assert float(path_clearance(path, path.shape[0], env)) > 0  # virtual obstacles are no collisions, real ones stay
+
+
+def _around_disc_path(n=400):
+    # a polyline hugging a disc at (5, 0) of radius 1 from above, clear of it
+    t = np.linspace(0, np.pi, n)
+    arc = np.stack([5 - 1.3 * np.cos(t), 1.3 * np.sin(t)], axis=1)
+    return np.concatenate([[[0.0, 0.0]], arc, [[10.0, 0.0]]])
+
+
+def test_shortcut_is_collision_free_shorter_and_keeps_the_ends():
+    env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float64)
+    path = jnp.asarray(_around_disc_path())
+    sc = jax.jit(shortcut)(path, path.shape[0], env)
+    pts = np.asarray(sc.points[: int(sc.n_points)])
+    assert bool(sc.ok)
+    assert pts[0].tolist() == [0.0, 0.0] and pts[-1].tolist() == [10.0, 0.0]
+    assert float(path_clearance(sc.points, sc.n_points, env)) > DEFAULT_MARGIN * 0.999
+    exact = 2 * np.sqrt(24) + (np.pi - 2 * np.arccos(0.2))  # the shortest path around the disc
+    assert exact <= float(sc.length) <= exact * 1.01
+    assert float(sc.length) == pytest.approx(float(polyline_length(sc.points, sc.n_points)), rel=1e-12)
+    assert float(sc.length) < float(polyline_length(path, path.shape[0]))
+
+
+def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
+    env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float64)
+    straight = jnp.stack([jnp.linspace(0.0, 10.0, 50), jnp.zeros(50)], axis=1)  # through the disc
+    assert not bool(shortcut(straight, 50, env).ok)
+    paths = jnp.asarray(np.stack([_around_disc_path(300), _around_disc_path(300) * [1, -1]]))
+    many = jax.vmap(shortcut, in_axes=(0, None, None))(paths, 302, env)
+    for i in range(2):
+        one = shortcut(paths[i], 302, env)
+        np.testing.assert_array_equal(np.asarray(many.points[i]), np.asarray(one.points))
+        assert float(many.length[i]) == float(one.length)
+
+
+@pytest.fixture(scope="module")
+def worlds():
+    ws = generate(["clutter_mid", "u_trap", "points"], 3, 5)
+    dt = jnp.float64
+    return ws, jnp.asarray(np.stack([w.start for w in ws]), dt), ia.stack_envs([w.env(dt) for w in ws])
+
+
+def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
+    ws, starts, env = worlds
+    gains = ia.Params(
+        xi=jnp.array([0.21, 0.4]), eta=2.0, r=4.0, m=jnp.array([6.0, 1.0]), n_aux=3.0, n_adapt=1.0, c=0.01, tol=0.01
+    )
+    gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in gains))
+    res = plan_portfolio(starts, env, gains, settings=PortfolioOptions(top=2))
+    every = score_gains(starts, env, gains)
+    assert every.shape == (len(ws), 2)
+    for i, w in enumerate(ws):
+        e = jax.tree.map(lambda x, i=i: x[i], env)
+        if res.status[i] != ia.Status.REACHED:
+            assert np.all(np.isinf(every[i]))
+            continue
+        assert res.length[i] == np.min(every[i])  # the shortest of every gain set's path
+        assert res.winner[i] == int(np.argmin(every[i]))
+        pts = res.points[i][: res.n_points[i]]
+        assert pts[0].tolist() == w.start.tolist()
+        assert np.hypot(*(pts[-1] - w.goal)) < 0.01
+        assert float(path_clearance(jnp.asarray(pts), len(pts), e)) > 0
+        assert res.length[i] <= res.d_trav[i]
+
+
+def test_portfolio_of_one_start(problems):
+    p = problems[0]
+    res = plan_portfolio(p.start, p.env)
+    assert res.status.shape == (1,) and res.status[0] == ia.Status.REACHED and res.winner[0] >= 0
+
+
+def test_cli_best_writes_the_path_and_its_length(capsys):
+    assert cli.main(["run", str(CFG / "e1.toml"), str(CFG / "e6.toml"), "--planner", "best", "--json", "--path"]) == 0
+    rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    probs = [ia.load_config(CFG / f"{n}.toml", jnp.float64) for n in ("e1", "e6")]
+    for row, p in zip(rows, probs):
+        path = np.asarray(row["path"])
+        assert row["status"] == "reached" and row["planner"] == "best"
+        assert path[0].tolist() == np.asarray(p.start).tolist()
+        assert np.hypot(*(path[-1] - np.asarray(p.env.goal))) < float(p.params.tol)
+        assert row["length"] == pytest.approx(float(np.sum(np.hypot(*np.diff(path, axis=0).T))), rel=1e-12)
+        assert row["length"] <= row["d_trav"]
+
+
+def test_cli_paper_path_is_the_trajectory_and_configs_of_different_counts_agree(capsys):
+    assert cli.main(["run", str(CFG / "e1.toml"), str(CFG / "e6.toml"), "--json", "--path"]) == 0
+    both = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    for row, name in zip(both, ("e1", "e6")):
+        assert cli.main(["run", str(CFG / f"{name}.toml"), "--json"]) == 0
+        alone = json.loads(capsys.readouterr().out)
+        # padded to the larger obstacle count, the run is the same run
+        assert {k: row[k] for k in alone} == alone
+        assert len(row["path"]) == row["steps"] + 1 and row["length"] == pytest.approx(row["d_trav"], rel=1e-12)
+
+
+def test_cli_path_needs_json_and_best_picks_its_method(capsys):
+    assert cli.main(["run", str(CFG / "e1.toml"), "--path"]) == 2
+    assert "--path: needs --json" in capsys.readouterr().err
+    assert cli.main(["run", str(CFG / "e1.toml"), "--planner", "best", "--method", "tapf"]) == 2
+    assert "--planner best" in capsys.readouterr().err
