@@ -9,6 +9,9 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
 * ``tapf``: the traditional APF (eqs 1-11) with the paper's E6 gains;
 * ``iapf_e1``, ``iapf_e4``, ``iapf_e6``: I-APF with the gains of the paper's E1,
   E4 and E6 configs (``configs/paper``), Table III's planner unchanged;
+* ``iapf_plus_e6``: I-APF+ (``method="iapf_plus"``) with the E6 gains, its own path;
+* ``iapf_plus_e6_shortcut`` (not with ``--quick``): the same, shortcut (``plan_portfolio`` of one gain set);
+* ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting;
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
 * ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan.
@@ -49,16 +52,17 @@ from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa
 from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
+from iapf_jax.portfolio import PortfolioOptions, default_gains, plan_portfolio  # noqa: E402
 from iapf_jax.shortest import require_geometry  # noqa: E402
 from iapf_jax.types import pad_env, stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
 
 import tomllib  # noqa: E402
 
-MODES = {  # worlds per family, repeats of the APF timing, OMPL budget (s)
-    "smoke": dict(per_family=2, repeats=1),
-    "quick": dict(per_family=25, repeats=3),
-    "full": dict(per_family=125, repeats=3),
+MODES = {  # worlds per family, timing repeats, whether to run the shortcut-only row (its compile takes minutes)
+    "smoke": dict(per_family=2, repeats=1, ablation=False),
+    "quick": dict(per_family=25, repeats=3, ablation=False),
+    "full": dict(per_family=125, repeats=3, ablation=True),
 }
 TOL = 0.01  # every planner's goal tolerance (the paper's)
 
@@ -74,6 +78,8 @@ class Outcome:
     plans_per_s: float
     compile_s: float
     cores: int
+    mismatch: int = 0  # APF: worlds whose recorded run differs from the timed pool run
+    k: int = 1  # gain sets per world
 
 
 def paper_params(env_name: str) -> tuple[Params, int]:
@@ -109,29 +115,72 @@ def run_apf(worlds, method: str, params: Params, max_steps: int, repeats: int) -
     # the paths: the same runs again, recorded (vmap over worlds, in chunks), then checked segment by segment
     rec = Options(method=method, max_steps=max_steps, record=True)
     one = jax.jit(jax.vmap(lambda s, e: _check_path(plan(s, params, e, rec), e)))
-    clear, length, paths = [], [], []
+    clear, length, paths, status_parts = [], [], [], []
     for lo in range(0, len(worlds), 100):
         chunk = jax.tree.map(lambda x, lo=lo: x[lo : lo + 100], (starts, env))
-        c, ln, traj, steps = one(*chunk)
+        c, ln, traj, steps, st = one(*chunk)
+        status_parts.append(np.asarray(st))
         clear.append(np.asarray(c))
         length.append(np.asarray(ln))
         paths += [np.asarray(t[: int(k) + 1]) for t, k in zip(traj, steps)]
-    steps = np.asarray(res.steps)
-    assert np.array_equal(steps, np.array([len(p) - 1 for p in paths])), "the recorded runs differ from the batch"
+    # the outcome is the recorded runs' (their paths are the ones checked); they are the timed runs up to
+    # the last bits of a reduction over more than 32 obstacles (XLA sums a (lanes, N) array per shape), which
+    # can change a long chaotic run: counted, not hidden
+    recorded_steps = np.array([len(p) - 1 for p in paths])
+    status = np.concatenate(status_parts)
+    mismatch = int(np.sum(recorded_steps != np.asarray(res.steps)))
     return Outcome(
-        reached=np.asarray(res.status) == Status.REACHED,
+        reached=status == Status.REACHED,
         clearance=np.concatenate(clear),
         length=np.concatenate(length),
         paths=paths,
         plans_per_s=len(worlds) / timing.median_s,
         compile_s=timing.compile_s,
         cores=len(jax.devices()),
+        mismatch=mismatch,
+    )
+
+
+def run_portfolio(worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int) -> Outcome:
+    """plan_portfolio over every world (I-APF+): the whole pipeline timed (batch, records, shortcuts, host glue)."""
+    dt = jnp.float64
+    starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
+    env = stack_envs([w.env(dt) for w in worlds])
+    gains = Params(*(jnp.asarray(v, dt) for v in gains))
+    opts = Options(method="iapf_plus", max_steps=max_steps)
+    jax.clear_caches()
+    t = time.perf_counter()
+    res = plan_portfolio(starts, env, gains, opts, settings)
+    first = time.perf_counter() - t
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = plan_portfolio(starts, env, gains, opts, settings)
+        times.append(time.perf_counter() - t)
+    run_s = float(np.median(times))
+    paths, clear = [], []
+    for i, w in enumerate(worlds):
+        n = int(res.n_points[i])
+        path = res.points[i][:n] if n else w.start[None]
+        paths.append(path)
+        clear.append(float(_polyline_check(*_padded(path), env_of(w))[0]))  # checked again, independently
+    return Outcome(
+        reached=res.status == Status.REACHED,
+        clearance=np.array(clear),
+        length=np.where(res.status == Status.REACHED, res.length, np.inf),
+        paths=paths,
+        plans_per_s=len(worlds) / run_s,
+        compile_s=max(first - run_s, 0.0),
+        cores=len(jax.devices()),
+        mismatch=0,
+        k=int(np.shape(gains.xi)[0]) if np.ndim(gains.xi) else 1,
     )
 
 
 def _check_path(res, env):
     count = res.steps + 1
-    return path_clearance(res.trajectory, count, env), polyline_length(res.trajectory, count), res.trajectory, res.steps
+    clear, length = path_clearance(res.trajectory, count, env), polyline_length(res.trajectory, count)
+    return clear, length, res.trajectory, res.steps, res.status
 
 
 @jax.jit
@@ -193,6 +242,8 @@ def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: s
         "plans_per_s": out.plans_per_s,
         "compile_s": out.compile_s,
         "cores": out.cores,
+        "gain_sets": out.k,
+        "recorded_differs": out.mismatch,
     }
 
 
@@ -202,8 +253,8 @@ def markdown(rows: list[dict], meta: dict) -> str:
         f"{meta['seed']}; {meta['cpu_model']}, {meta['cores']} cores, JAX {meta['jax']}, OMPL {meta['ompl_checker']}; "
         f"RRT* budget {meta['ompl_time_s']} s per plan. Regenerate: `{meta['command']}`.",
         "",
-        "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | compile s |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | gain sets | compile s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
 
     def f(x, fmt):
@@ -215,7 +266,7 @@ def markdown(rows: list[dict], meta: dict) -> str:
         lines.append(
             f"| {r['planner']} | {f(r['success'], '.1%')} | {f(r['collision'], '.1%')} | "
             f"{f(r['ratio_median'], '.3f')}, {f(r['ratio_p90'], '.3f')} | {r['plans_per_s']:,.0f} | {r['cores']} | "
-            f"{r['compile_s']:.1f} |"
+            f"{r['gain_sets']} | {r['compile_s']:.1f} |"
         )
     fams = sorted({r["family"] for r in rows} - {"all"})
     planners = list(dict.fromkeys(r["planner"] for r in rows))
@@ -276,6 +327,12 @@ def main(argv=None) -> int:
     for name in ("e1", "e4", "e6"):
         p, steps = paper_params(name)
         outcomes[f"iapf_{name}"] = run_apf(worlds, "iapf", p, steps, repeats)
+    # the any-map planner, one part at a time (docs/any-map.md)
+    outcomes["iapf_plus_e6"] = run_apf(worlds, "iapf_plus", e6, steps, repeats)
+    if MODES[args.mode]["ablation"]:
+        one = Params(*(jnp.asarray([v]) for v in e6))
+        outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), steps, repeats)
+    outcomes["best"] = run_portfolio(worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats)
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))
         log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")

@@ -2,13 +2,14 @@
 
 Plan one path with :func:`plan`, many with :func:`plan_batch`, a parameter
 study with :func:`run_sweep`, a benchmark of seeded random worlds with
-:func:`generate` and :func:`shortest_path`; potentials are pure functions of one position and
+:func:`generate` and :func:`shortest_path`, the planner for arbitrary maps with
+:func:`plan_portfolio`; potentials are pure functions of one position and
 forces are their ``-jax.grad``. Every entry point compiles itself (static
 options); ``vmap`` and ``jit`` compose with them.
 
 Layers (imports go one way): the numerical core (``types``, ``potentials``,
 ``loops``, ``planner``, ``batch``, ``metrics``, ``sweep``, ``tune``, ``paper``,
-``worlds``, ``shortest``, ``collision``)
+``worlds``, ``shortest``, ``collision``, ``shortcut``, ``portfolio``)
 -> ``io`` and ``plotting`` -> ``cli``.
 """
 
@@ -89,6 +90,13 @@ _EXPORTS = {
     "generate_world": ".worlds",
     "register_family": ".worlds",
     "Family": ".worlds",
+    "PortfolioOptions": ".portfolio",
+    "PortfolioResult": ".portfolio",
+    "default_gains": ".portfolio",
+    "plan_portfolio": ".portfolio",
+    "score_gains": ".portfolio",
+    "Shortcut": ".shortcut",
+    "shortcut": ".shortcut",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -175,3 +183,10 @@ if TYPE_CHECKING:
     from .worlds import generate_world as generate_world
     from .worlds import register_family as register_family
     from .worlds import Family as Family
+    from .portfolio import PortfolioOptions as PortfolioOptions
+    from .portfolio import PortfolioResult as PortfolioResult
+    from .portfolio import default_gains as default_gains
+    from .portfolio import plan_portfolio as plan_portfolio
+    from .portfolio import score_gains as score_gains
+    from .shortcut import Shortcut as Shortcut
+    from .shortcut import shortcut as shortcut

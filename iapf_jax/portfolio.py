@@ -22,15 +22,20 @@ import numpy as np
 from .batch import plan_batch
 from .batch.pool import batch_axes
 from .collision import path_clearance
-from .planner import plan
-from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, shortcut
-from .types import Array, Env, Options, Params, Status
+from .planner import make_stepper
+from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
+from .types import Array, Env, Options, Params, Status, as_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol).
-# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7), never the evaluation suite.
+# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 36 candidates),
+# never the evaluation suite (seed 2026): the first four greedy picks (a fifth and sixth moved the
+# training median by less than 0.001; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.21, 2.0, 4.0, 6.0, 3.0, 1.0, 0.01, 0.01],
+        [0.4, 2.0, 4.0, 6.0, 3.0, 1.0, 0.01, 0.01],
+        [0.1, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01],
+        [0.4, 2.0, 4.0, 1.0, 10.0, 1.0, 0.02, 0.01],
+        [0.4, 2.0, 4.0, 1.0, 1.0, 1.0, 0.01, 0.01],
     ]
 )
 
@@ -143,14 +148,60 @@ def plan_portfolio(
       a :class:`PortfolioResult` (W = 1 for a single start).
     """
     starts = jnp.asarray(starts)
-    single = starts.ndim == 1
-    starts = starts[None] if single else starts
+    starts = starts[None] if starts.ndim == 1 else starts
     w = starts.shape[0]
     dtype = starts.dtype
     gains = default_gains(dtype) if gains is None else gains
     k = max((jnp.shape(x)[0] for x in gains if jnp.ndim(x) == 1), default=1)
     gains = Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
     options = dataclasses.replace(options, record=False)
+    tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
+    groups = _buckets(env, w)
+    if len(groups) == 1:
+        return _plan_portfolio(starts, env, gains, options, settings, tol)
+    # worlds of very different obstacle counts: each bucket padded to its own size (a padded obstacle
+    # costs as much as a real one, and up to 32 the obstacle loop is unrolled, several times faster)
+    parts = []
+    for rows, n in groups:
+        sub = jax.tree.map(lambda x, rows=rows: x[rows], env)
+        sub = sub._replace(
+            obstacles=sub.obstacles[:, :n],
+            obstacle_radius=sub.obstacle_radius[:, :n],
+            obstacle_mask=sub.obstacle_mask[:, :n],
+        )
+        parts.append(
+            (rows, _plan_portfolio(starts[rows], sub, gains, options, settings, None if tol is None else tol[rows]))
+        )
+    out = {
+        f: np.zeros((w,) + getattr(parts[0][1], f).shape[1:], getattr(parts[0][1], f).dtype)
+        for f in PortfolioResult._fields
+    }
+    for rows, res in parts:
+        for f in PortfolioResult._fields:
+            out[f][rows] = getattr(res, f)
+    return PortfolioResult(**out)
+
+
+# Obstacle counts worlds are padded to when plan_portfolio buckets them.
+_BUCKETS = (8, 16, 32, 64, 128, 256)
+
+
+def _buckets(env: Env, w: int) -> list[tuple[np.ndarray, int]]:
+    """(world indices, obstacle count) per bucket of worlds (real obstacles first in every world)."""
+    if not _per_world(env, w) or env.obstacle_mask is None:
+        return [(np.arange(w), int(jnp.shape(env.obstacles)[-2]))]
+    mask = np.asarray(env.obstacle_mask)
+    n_max = mask.shape[1]
+    if not np.all(np.sort(~mask, axis=1, kind="stable") == ~mask):  # padding not last: keep one group
+        return [(np.arange(w), n_max)]
+    real = mask.sum(axis=1)
+    size = np.array([min(next((b for b in _BUCKETS if b >= r), n_max), n_max) for r in real])
+    return [(np.flatnonzero(size == s), int(s)) for s in np.unique(size)]
+
+
+def _plan_portfolio(starts, env, gains, options, settings, tol) -> PortfolioResult:
+    """plan_portfolio of one bucket of worlds."""
+    w, k = starts.shape[0], gains.xi.shape[0]
 
     # 1. every world with every gain set, one batch (world-major: run w * k + j)
     res, runs_start, runs_params = _run_all(starts, env, gains, options, tol)
@@ -189,33 +240,86 @@ def plan_portfolio(
     return result
 
 
-# Candidate runs recorded per call (memory: chunk x 2^ceil(log2(steps)) x 6 floats).
+def _recorded_run(start, params, env, options: Options):
+    """``plan`` of one run with its trajectory, written as a scan whose outputs are the positions.
+
+    ``Options.record`` writes each point into a buffer at the run's own step
+    index: under ``vmap`` that is a scatter, which XLA:CPU may copy whole at
+    every step. Here every lane emits its position at every iteration (a
+    finished run stays where it stopped), so the stacked output is written at
+    the loop index, the same for all lanes, in place. The trajectory is
+    (options.max_steps + 1, 2), start first; points past ``steps`` repeat the last.
+    """
+    start, params, env = as_dtype(start, params, env)
+    stepper = make_stepper(params, env, dataclasses.replace(options, record=False))
+
+    def body(st, _):
+        st = stepper.step(st)
+        return st, jnp.stack([st.x, st.y])
+
+    st, ys = jax.lax.scan(body, stepper.init(start), None, length=options.max_steps)
+    return stepper.finish(st)._replace(trajectory=jnp.concatenate([start[None], ys]))
+
+
+# Most candidate runs per compiled call; fewer are padded to a power of two (few compiled shapes).
 _CHUNK = 256
+# Shortest recording loop (a power of two, like every length: few compiled shapes).
+_MIN_RECORD = 256
+
+
+def _lanes(n: int) -> int:
+    return min(_CHUNK, 1 << max(int(np.ceil(np.log2(max(n, 1)))), 3))
+
+
+def _chunks(sel: np.ndarray):
+    """``sel`` in pieces of at most _CHUNK, each padded (by repeating its last entry) to :func:`_lanes`."""
+    for lo in range(0, len(sel), _CHUNK):
+        part = sel[lo : lo + _CHUNK]
+        yield part, np.concatenate([part, np.repeat(part[-1:], _lanes(len(part)) - len(part))])
 
 
 def _candidates(runs_start, runs_params, env, w, rows, worlds, reached, steps, options, settings):
-    """(points (n, size, 2), count (n,), length (n,); inf where not a collision-free reached path) of runs ``rows``."""
+    """(points (n, size, 2), count (n,), length (n,); inf where not a collision-free reached path) of runs ``rows``.
+
+    The runs are recorded grouped by their step count (each group's loop as
+    long as its longest run, rounded up to a power of two), then shortcut in
+    fixed-size chunks; the two are compiled apart, so the shortcut compiles
+    once per obstacle count whatever the run lengths.
+    """
     n, size = len(rows), settings.size
-    pts = np.zeros((n, size, 2))
+    dtype = np.dtype(runs_start.dtype)
+    pts = np.zeros((n, size, 2), dtype)
     cnt = np.zeros(n, np.int32)
-    length = np.full(n, np.inf)
+    length = np.full(n, np.inf, dtype)
     live = np.flatnonzero(reached[rows])
     if not len(live):
         return pts, cnt, length
-    longest = int(steps[rows[live]].max())
-    max_steps = 1 << max(int(np.ceil(np.log2(max(longest, 1)))), 4)  # a power of two: few compiled sizes
-    rec = dataclasses.replace(options, record=True, max_steps=max_steps)
-    for lo in range(0, len(live), _CHUNK):
-        sel = live[lo : lo + _CHUNK]
-        width = _CHUNK if len(live) > _CHUNK else 1 << max(int(np.ceil(np.log2(len(sel)))), 3)  # few shapes
-        pad = np.concatenate([sel, np.repeat(sel[-1:], width - len(sel))])
-        r = rows[pad]
-        p = Params(*(x[r] for x in runs_params))
-        e = _take_env(env, w, worlds[pad])
-        out = _record_and_shortcut(runs_start[r], p, e, rec, settings)
-        got_pts, got_cnt, got_len, ok = (np.asarray(x)[: len(sel)] for x in out)
-        pts[sel], cnt[sel] = got_pts, got_cnt
-        length[sel] = np.where(ok, got_len, np.inf)
+    loop = np.maximum(_MIN_RECORD, 1 << np.ceil(np.log2(np.maximum(steps[rows[live]], 1))).astype(int))
+    sampled = np.zeros((n, size, 2), dtype)
+    n_steps = np.zeros(n, np.int32)
+    d_trav = np.full(n, np.inf, dtype)
+    ok = np.zeros(n, bool)
+    for max_steps in np.unique(loop):
+        rec = dataclasses.replace(options, record=False, max_steps=int(max_steps))
+        for part, pad in _chunks(live[loop == max_steps]):
+            r = rows[pad]
+            out = _record(
+                runs_start[r], Params(*(x[r] for x in runs_params)), _take_env(env, w, worlds[pad]), rec, size
+            )
+            got = [np.asarray(x)[: len(part)] for x in out]
+            sampled[part], n_steps[part], d_trav[part], ok[part] = got
+    if not settings.shortcut:
+        fits = ok & (n_steps + 1 <= size)
+        return sampled, np.minimum(n_steps + 1, size), np.where(fits, d_trav, np.inf)
+    for part, pad in _chunks(np.flatnonzero(ok)):
+        out = _shortcut_many(jnp.asarray(sampled[pad]), _take_env(env, w, worlds[pad]), settings)
+        got_pts, got_cnt, got_len, sc_ok = (np.asarray(x)[: len(part)] for x in out)
+        # the shortcut when it worked and is no longer; else the run's own path if it fits in `size` points
+        use = sc_ok & (got_len <= d_trav[part])
+        fits = n_steps[part] + 1 <= size
+        pts[part] = np.where(use[:, None, None], got_pts, sampled[part])
+        cnt[part] = np.where(use, got_cnt, np.minimum(n_steps[part] + 1, size))
+        length[part] = np.where(use, got_len, np.where(fits, d_trav[part], np.inf))
     return pts, cnt, length
 
 
@@ -252,36 +356,29 @@ def score_gains(
     return length.reshape(w, k)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "settings"))
-def _record_and_shortcut(starts, params, env, options: Options, settings: PortfolioOptions):
-    """Per candidate run: (polyline (size, 2), count, length, the recorded run reached collision-free).
-
-    The polyline is the shortcut path; without ``settings.shortcut``, or when
-    shortcutting fails (a resampled chord of the path is not clear by the
-    margin), the candidate is kept only if its own path has at most ``size``
-    points (then it is that path, padded).
-    """
+@functools.partial(jax.jit, static_argnames=("options", "size"))
+def _record(starts, params, env, options: Options, size: int):
+    """Per run: (its path resampled to ``size`` points (all vertices when it has no more), steps,
+    D_trav, reached with a collision-free path (segment by segment))."""
     p_axes, e_axes = batch_axes(params, env)
-    size = settings.size
 
     def one(s, p, e):
-        r = plan(s, p, e, options)
+        r = _recorded_run(s, p, e, options)
         count = r.steps + 1
         ok = (r.status == Status.REACHED) & (path_clearance(r.trajectory, count, e) > 0)
-        traj = r.trajectory
-        if traj.shape[0] < size:
-            traj = jnp.concatenate([traj, jnp.broadcast_to(traj[-1], (size - traj.shape[0], 2))])
-        own = jnp.where(
-            jnp.arange(size, dtype=jnp.int32)[:, None] < count, traj[:size], traj[jnp.minimum(count, size) - 1]
-        )
-        own_fits = count <= size
-        if not settings.shortcut:
-            return own, count, r.d_trav, ok & own_fits
-        sc = shortcut(r.trajectory, count, e, size, settings.passes, settings.margin)
-        use = sc.ok & (sc.length <= r.d_trav)
-        pts = jnp.where(use, sc.points, own)
-        cnt = jnp.where(use, sc.n_points, count)
-        length = jnp.where(use, sc.length, r.d_trav)
-        return pts, cnt, length, ok & (use | own_fits)
+        return _resample(r.trajectory, count, size), r.steps, r.d_trav, ok
 
     return jax.vmap(one, in_axes=(0, p_axes, e_axes))(starts, params, env)
+
+
+@functools.partial(jax.jit, static_argnames=("settings",))
+def _shortcut_many(paths, env, settings: PortfolioOptions):
+    """:func:`shortcut` of each (size, 2) resampled path (its points all kept as vertices)."""
+    e_axes = batch_axes(Params(*([0.0] * len(Params._fields))), env)[1]
+    size = paths.shape[1]
+
+    def one(p, e):
+        sc = shortcut(p, size, e, size, settings.passes, settings.margin)
+        return sc.points, sc.n_points, sc.length, sc.ok
+
+    return jax.vmap(one, in_axes=(0, e_axes))(paths, env)

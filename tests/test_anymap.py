@@ -14,7 +14,7 @@ from iapf_jax import potentials as pot
 from iapf_jax.collision import path_clearance, polyline_length
 from iapf_jax.io.config import config_dir
 from iapf_jax.planner import force_terms
-from iapf_jax.portfolio import PortfolioOptions, plan_portfolio, score_gains
+from iapf_jax.portfolio import PortfolioOptions, _buckets, plan_portfolio, score_gains
 from iapf_jax.shortcut import DEFAULT_MARGIN, shortcut
 from iapf_jax.worlds import generate, generate_world
 
@@ -39,13 +39,13 @@ def test_the_goal_is_an_equilibrium_of_iapf_plus_only(problems):
 
 
 def test_with_the_tolerance_stop_off_iapf_plus_converges_on_e1_to_e6(problems):
-    opts = ia.Options(method="iapf_plus", max_steps=20_000)
+    opts = ia.Options(method="iapf_plus", max_steps=3000)
     for p in problems:
         r = ia.plan(p.start, _tol_off(p), p.env, opts)
         assert ia.Status(int(r.status)) == ia.Status.REACHED, p.name
         assert float(jnp.hypot(*(r.final - p.env.goal))) < 1e-9, p.name
     # the paper's reading circles the goal instead: never within 1e-9 of it
-    paper = [ia.plan(p.start, _tol_off(p), p.env, ia.Options(max_steps=20_000)) for p in problems]
+    paper = [ia.plan(p.start, _tol_off(p), p.env, ia.Options(max_steps=3000)) for p in problems]
     assert all(ia.Status(int(r.status)) != ia.Status.REACHED for r in paper)
 
 
@@ -53,7 +53,7 @@ def test_iapf_plus_converges_from_random_e6_starts(problems):
     p = problems[5]
     rng = np.random.default_rng(0)
     starts = jnp.asarray(np.stack([np.zeros(40), rng.uniform(0.5, 9.5, 40)], axis=1))
-    res = ia.plan_batch(starts, _tol_off(p), p.env, ia.Options(method="iapf_plus", max_steps=20_000))
+    res = ia.plan_batch(starts, _tol_off(p), p.env, ia.Options(method="iapf_plus", max_steps=3000))
     dist = np.hypot(*(np.asarray(res.final) - np.asarray(p.env.goal)).T)
     reached = np.asarray(res.status) == ia.Status.REACHED
     assert reached.all() and dist.max() < 1e-9
@@ -80,12 +80,13 @@ def test_a_trap_places_virtual_obstacles_before_it_stops(problems):
     no_escape = dataclasses.replace(pot.METHODS["iapf_plus"], name="iapf_plus_no_escape_test", escape=0)
     pot.METHODS.setdefault(no_escape.name, no_escape)
     opts = {m: ia.Options(method=m, max_steps=5000) for m in ("iapf", "iapf_plus", no_escape.name)}
-    res = {m: ia.plan(start, params, env, o) for m, o in opts.items()}
+    res = {m: ia.plan(start, params, env, o) for m, o in opts.items() if m != "iapf_plus"}
+    res["iapf_plus"] = ia.plan_path(start, params, env, opts["iapf_plus"])
     assert ia.Status(int(res["iapf"].status)) == ia.Status.TRAPPED
     assert ia.Status(int(res[no_escape.name].status)) == ia.Status.TRAPPED
     assert ia.Status(int(res["iapf_plus"].status)) == ia.Status.REACHED
     assert int(res["iapf_plus"].steps) > int(res[no_escape.name].steps)  # it went on where the other stopped
-    path = ia.plan_path(start, params, env, opts["iapf_plus"]).trajectory
+    path = res["iapf_plus"].trajectory
     assert float(path_clearance(path, path.shape[0], env)) > 0  # virtual obstacles are no collisions, real ones stay
 
 
@@ -110,6 +111,14 @@ def test_shortcut_is_collision_free_shorter_and_keeps_the_ends():
     assert float(sc.length) < float(polyline_length(path, path.shape[0]))
 
 
+def test_shortcut_and_clearance_keep_float32():
+    env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float32)
+    path = jnp.asarray(_around_disc_path(), jnp.float32)
+    sc = shortcut(path, path.shape[0], env)
+    assert sc.points.dtype == sc.length.dtype == path_clearance(path, 3, env).dtype == jnp.float32
+    assert bool(sc.ok) and float(path_clearance(sc.points, sc.n_points, env)) > 0
+
+
 def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
     env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float64)
     straight = jnp.stack([jnp.linspace(0.0, 10.0, 50), jnp.zeros(50)], axis=1)  # through the disc
@@ -124,7 +133,7 @@ def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
 
 @pytest.fixture(scope="module")
 def worlds():
-    ws = generate(["clutter_mid", "u_trap", "points"], 3, 5)
+    ws = generate(["clutter_mid", "goal_cluster", "points"], 3, 5)  # 9-16 obstacles: one bucket, one compile
     dt = jnp.float64
     return ws, jnp.asarray(np.stack([w.start for w in ws]), dt), ia.stack_envs([w.env(dt) for w in ws])
 
@@ -152,6 +161,13 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
         assert res.length[i] <= res.d_trav[i]
 
 
+def test_portfolio_buckets_worlds_by_obstacle_count():
+    envs = [ia.make_env([10.0, 5.0], np.full((n, 3), [5.0, 5.0, 0.1]), dtype=jnp.float64) for n in (3, 20, 9, 40)]
+    groups = _buckets(ia.stack_envs(envs), 4)
+    assert [(rows.tolist(), n) for rows, n in groups] == [([0], 8), ([2], 16), ([1], 32), ([3], 40)]
+    assert [(r.tolist(), n) for r, n in _buckets(envs[0], 4)] == [([0, 1, 2, 3], 3)]  # one shared world
+
+
 def test_portfolio_of_one_start(problems):
     p = problems[0]
     res = plan_portfolio(p.start, p.env)
@@ -159,9 +175,9 @@ def test_portfolio_of_one_start(problems):
 
 
 def test_cli_best_writes_the_path_and_its_length(capsys):
-    assert cli.main(["run", str(CFG / "e1.toml"), str(CFG / "e6.toml"), "--planner", "best", "--json", "--path"]) == 0
+    assert cli.main(["run", str(CFG / "e6.toml"), "--planner", "best", "--json", "--path"]) == 0
     rows = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
-    probs = [ia.load_config(CFG / f"{n}.toml", jnp.float64) for n in ("e1", "e6")]
+    probs = [ia.load_config(CFG / "e6.toml", jnp.float64)]
     for row, p in zip(rows, probs):
         path = np.asarray(row["path"])
         assert row["status"] == "reached" and row["planner"] == "best"

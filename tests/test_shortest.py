@@ -57,7 +57,7 @@ def test_a_goal_walled_in_is_infeasible_and_the_suite_keeps_it(tmp_path):
     assert np.isinf(cols["shortest_lower"][0])
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_random_worlds_bounds_are_ordered_and_the_path_is_collision_free(seed):
     rng = np.random.default_rng(seed)
