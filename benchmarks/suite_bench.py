@@ -10,8 +10,9 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
 * ``iapf_e1``, ``iapf_e4``, ``iapf_e6``: I-APF with the gains of the paper's E1,
   E4 and E6 configs (``configs/paper``), Table III's planner unchanged;
 * ``iapf_plus_e6``: I-APF+ (``method="iapf_plus"``) with the E6 gains, its own path;
-* ``iapf_plus_e6_shortcut`` (not with ``--quick``): the same, shortcut (``plan_portfolio`` of one gain set);
-* ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting;
+* ``iapf_plus_e6_shortcut``: the same, shortcut (``plan_portfolio`` of one gain set);
+* ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting
+  (these two compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
 * ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan.
@@ -59,10 +60,10 @@ from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
 
 import tomllib  # noqa: E402
 
-MODES = {  # worlds per family, timing repeats, whether to run the shortcut-only row (its compile takes minutes)
-    "smoke": dict(per_family=2, repeats=1, ablation=False),
-    "quick": dict(per_family=25, repeats=3, ablation=False),
-    "full": dict(per_family=125, repeats=3, ablation=True),
+MODES = {  # worlds per family, timing repeats, whether to run the portfolio rows (their compile takes minutes)
+    "smoke": dict(per_family=2, repeats=1, portfolio=False),
+    "quick": dict(per_family=25, repeats=3, portfolio=False),
+    "full": dict(per_family=125, repeats=3, portfolio=True),
 }
 TOL = 0.01  # every planner's goal tolerance (the paper's)
 
@@ -311,6 +312,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ompl-time", type=float, default=0.2, help="RRT* budget per plan, s (default %(default)s)")
     ap.add_argument("--ompl-cap", type=float, default=2.0, help="RRTConnect's most time per plan, s")
     ap.add_argument("--figures", default="benchmarks/figures", help="folder for the figures")
+    ap.add_argument("--any-map", action="store_true", help="with --quick/--smoke: also the portfolio rows (minutes)")
     args = ap.parse_args(argv)
     args.mode = harness.mode_of(args)
     require_geometry()
@@ -329,10 +331,10 @@ def main(argv=None) -> int:
         outcomes[f"iapf_{name}"] = run_apf(worlds, "iapf", p, steps, repeats)
     # the any-map planner, one part at a time (docs/any-map.md)
     outcomes["iapf_plus_e6"] = run_apf(worlds, "iapf_plus", e6, steps, repeats)
-    if MODES[args.mode]["ablation"]:
+    if MODES[args.mode]["portfolio"] or args.any_map:
         one = Params(*(jnp.asarray([v]) for v in e6))
         outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), steps, repeats)
-    outcomes["best"] = run_portfolio(worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats)
+        outcomes["best"] = run_portfolio(worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats)
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))
         log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")
