@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import plan_batch
-from .batch.pool import batch_axes
+from .batch.pool import batch_axes, env_axes
 from .collision import path_clearance
 from .planner import make_stepper
 from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
@@ -112,11 +112,18 @@ def _take_env(env: Env, w: int, rows) -> Env:
     return env
 
 
-def _run_all(starts, env, gains: Params, options: Options, tol):
-    """plan_batch of every world (W) with every gain set (K), world-major; (result, starts, params) of the W K runs."""
-    w, dtype = starts.shape[0], starts.dtype
+def _gain_sets(gains: Params, dtype) -> Params:
+    """``gains`` with every leaf a (K,) array of ``dtype`` (scalars shared by the K sets)."""
     k = max((jnp.shape(x)[0] for x in gains if jnp.ndim(x) == 1), default=1)
-    gains = Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
+    return Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
+
+
+def _run_all(starts, env, gains: Params, options: Options, tol):
+    """plan_batch of every world (W) with every gain set (K, from :func:`_gain_sets`), world-major.
+
+    Returns (result, starts, params) of the W K runs.
+    """
+    w, k, dtype = starts.shape[0], jnp.shape(gains.xi)[0], starts.dtype
     runs_start = jnp.repeat(starts, k, axis=0)
     runs_params = Params(*(jnp.tile(x, w) for x in gains))
     if tol is not None:
@@ -151,10 +158,7 @@ def plan_portfolio(
     starts = starts[None] if starts.ndim == 1 else starts
     w = starts.shape[0]
     dtype = starts.dtype
-    gains = default_gains(dtype) if gains is None else gains
-    k = max((jnp.shape(x)[0] for x in gains if jnp.ndim(x) == 1), default=1)
-    gains = Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
-    options = dataclasses.replace(options, record=False)
+    gains = _gain_sets(default_gains(dtype) if gains is None else gains, dtype)
     tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
     groups = _buckets(env, w)
     if len(groups) == 1:
@@ -201,7 +205,7 @@ def _buckets(env: Env, w: int) -> list[tuple[np.ndarray, int]]:
 
 def _plan_portfolio(starts, env, gains, options, settings, tol) -> PortfolioResult:
     """plan_portfolio of one bucket of worlds."""
-    w, k = starts.shape[0], gains.xi.shape[0]
+    w, k = starts.shape[0], jnp.shape(gains.xi)[0]
 
     # 1. every world with every gain set, one batch (world-major: run w * k + j)
     res, runs_start, runs_params = _run_all(starts, env, gains, options, tol)
@@ -300,7 +304,7 @@ def _candidates(runs_start, runs_params, env, w, rows, worlds, reached, steps, o
     d_trav = np.full(n, np.inf, dtype)
     ok = np.zeros(n, bool)
     for max_steps in np.unique(loop):
-        rec = dataclasses.replace(options, record=False, max_steps=int(max_steps))
+        rec = dataclasses.replace(options, max_steps=int(max_steps))  # _recorded_run ignores record
         for part, pad in _chunks(live[loop == max_steps]):
             r = rows[pad]
             out = _record(
@@ -308,18 +312,19 @@ def _candidates(runs_start, runs_params, env, w, rows, worlds, reached, steps, o
             )
             got = [np.asarray(x)[: len(part)] for x in out]
             sampled[part], n_steps[part], d_trav[part], ok[part] = got
+    # a run's own path, when it has at most `size` points, is kept whole: its resampled points are all of
+    # its vertices with points spread between them, so the polyline is all `size` of them
+    fits = n_steps + 1 <= size
     if not settings.shortcut:
-        fits = ok & (n_steps + 1 <= size)
-        return sampled, np.minimum(n_steps + 1, size), np.where(fits, d_trav, np.inf)
+        return sampled, np.full(n, size, np.int32), np.where(ok & fits, d_trav, np.inf)
     for part, pad in _chunks(np.flatnonzero(ok)):
         out = _shortcut_many(jnp.asarray(sampled[pad]), _take_env(env, w, worlds[pad]), settings)
         got_pts, got_cnt, got_len, sc_ok = (np.asarray(x)[: len(part)] for x in out)
         # the shortcut when it worked and is no longer; else the run's own path if it fits in `size` points
         use = sc_ok & (got_len <= d_trav[part])
-        fits = n_steps[part] + 1 <= size
         pts[part] = np.where(use[:, None, None], got_pts, sampled[part])
-        cnt[part] = np.where(use, got_cnt, np.minimum(n_steps[part] + 1, size))
-        length[part] = np.where(use, got_len, np.where(fits, d_trav[part], np.inf))
+        cnt[part] = np.where(use, got_cnt, size)
+        length[part] = np.where(use, got_len, np.where(fits[part], d_trav[part], np.inf))
     return pts, cnt, length
 
 
@@ -337,7 +342,8 @@ def score_gains(
     it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
     """
     starts = jnp.asarray(starts)
-    w, k = starts.shape[0], max((jnp.shape(x)[0] for x in gains if jnp.ndim(x) == 1), default=1)
+    gains = _gain_sets(gains, starts.dtype)
+    w, k = starts.shape[0], jnp.shape(gains.xi)[0]
     res, runs_start, runs_params = _run_all(starts, env, gains, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
     rows = np.arange(w * k)
@@ -350,7 +356,7 @@ def score_gains(
         rows // k,
         reached,
         np.asarray(res.steps),
-        dataclasses.replace(options, record=False),
+        options,
         settings,
     )
     return length.reshape(w, k)
@@ -374,7 +380,7 @@ def _record(starts, params, env, options: Options, size: int):
 @functools.partial(jax.jit, static_argnames=("settings",))
 def _shortcut_many(paths, env, settings: PortfolioOptions):
     """:func:`shortcut` of each (size, 2) resampled path (its points all kept as vertices)."""
-    e_axes = batch_axes(Params(*([0.0] * len(Params._fields))), env)[1]
+    e_axes = env_axes(env)
     size = paths.shape[1]
 
     def one(p, e):

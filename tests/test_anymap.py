@@ -203,3 +203,14 @@ def test_cli_path_needs_json_and_best_picks_its_method(capsys):
     assert "--path: needs --json" in capsys.readouterr().err
     assert cli.main(["run", str(CFG / "e1.toml"), "--planner", "best", "--method", "tapf"]) == 2
     assert "--planner best" in capsys.readouterr().err
+
+
+def test_portfolio_keeps_a_short_own_path_whole(problems):
+    # 90 steps: the run's own path fits in `size` points and is kept (no shortcut); its polyline ends at the goal
+    p = problems[5]
+    start = jnp.array([9.1, 5.6])
+    res = plan_portfolio(start, p.env, settings=PortfolioOptions(shortcut=False))
+    assert res.status[0] == ia.Status.REACHED
+    pts = res.points[0][: res.n_points[0]]
+    assert np.hypot(*(pts[-1] - np.asarray(p.env.goal))) < 0.01
+    assert float(polyline_length(jnp.asarray(pts), len(pts))) == pytest.approx(res.length[0], rel=1e-9)

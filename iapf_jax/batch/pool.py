@@ -71,12 +71,13 @@ def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
     a (B,) robot radius). Returns a :class:`Params` and an :class:`Env` whose
     leaves are axes (0 or None; a None mask stays None).
     """
-    p_axes = Params._make(0 if jnp.ndim(x) == 1 else None for x in params)
+    return Params._make(0 if jnp.ndim(x) == 1 else None for x in params), env_axes(env)
+
+
+def env_axes(env: Env) -> Env:
+    """The ``env`` part of :func:`batch_axes`: 0 for a per-run field, None for a shared one (or a None mask)."""
     single = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
-    e_axes = Env._make(
-        None if x is None else (0 if jnp.ndim(x) > single[k] else None) for k, x in zip(Env._fields, env)
-    )
-    return p_axes, e_axes
+    return Env._make(None if x is None else (0 if jnp.ndim(x) > single[k] else None) for k, x in zip(Env._fields, env))
 
 
 def take(tree, axes, row):
