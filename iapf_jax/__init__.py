@@ -33,7 +33,7 @@ _EXPORTS = {
     "problem_from_dict": ".io.config",
     "read_table": ".io.tables",
     "write_table": ".io.tables",
-    "enable_compilation_cache": ".io.cache",
+    "enable_compilation_cache": ".cache",
     "checkpoint_block": ".loops",
     "Metrics": ".metrics",
     "Smoothing": ".metrics",
@@ -126,7 +126,7 @@ if TYPE_CHECKING:
     from .io.config import problem_from_dict as problem_from_dict
     from .io.tables import read_table as read_table
     from .io.tables import write_table as write_table
-    from .io.cache import enable_compilation_cache as enable_compilation_cache
+    from .cache import enable_compilation_cache as enable_compilation_cache
     from .loops import checkpoint_block as checkpoint_block
     from .metrics import Metrics as Metrics
     from .metrics import Smoothing as Smoothing

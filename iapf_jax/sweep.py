@@ -27,6 +27,7 @@ import jax
 import numpy as np
 
 from .batch import plan_batch
+from .cluster import CallInfo, WorkerConfig, submit_all
 from .types import GAINS, POSITIVE, Options, Params, Problem, Result, Status, param_bound_error, precision_error
 
 Columns = dict[str, np.ndarray]
@@ -417,32 +418,66 @@ def iter_chunks(
     dtype=np.float32,
     skip: Callable[[Chunk], bool] | None = None,
     max_runs: int = MAX_RUNS,
+    client=None,
+    cache_dir=None,
+    on_call: Callable[[Chunk, CallInfo], None] | None = None,
 ) -> Iterator[tuple[Chunk, Columns]]:
-    """Yields ``(chunk, columns)`` for each chunk not skipped, in run order.
+    """Yields ``(chunk, columns)`` for each chunk not skipped: in run order, or as they finish on a cluster.
 
     ``options`` is one :class:`Options` for every problem or one per problem
     (default: ``Options(max_steps=problem.max_steps)``). Columns are those of
     :func:`run_chunk` plus ``config`` (the problem's name) and ``run`` (the
     global run id, int64), first.
 
+    With a Dask ``client`` (``dask.distributed.Client``) the chunks run on its
+    workers, a bounded window at a time (:func:`iapf_jax.cluster.submit_all`),
+    and come back in the order they finish; each worker compiles once per
+    (obstacle count, chunk, dtype, options), or reads the program from the
+    persistent compilation cache ``cache_dir`` (a folder every worker can
+    reach) when another worker put it there. ``on_call(chunk, info)`` gets
+    what each chunk cost on its worker (:class:`iapf_jax.cluster.CallInfo`).
+
     Raises (before any run): SweepError if the sweep has more than ``max_runs``
-    runs or a value overflows ``dtype``.
+    runs or a value overflows ``dtype``. On a cluster, after every other chunk
+    is back: :class:`iapf_jax.cluster.CallFailed` naming the first chunk that
+    failed (a deterministic error is not retried; a killed worker's chunks are
+    run again elsewhere).
     """
     check_sweep(spec, len(problems), dtype, max_runs)
     per_problem = _options_per_problem(problems, options)
     # worlds of different sizes padded to the largest: one compiled program for all
     counts = {int(np.shape(p.env.obstacles)[0]) for p in problems}
     n_obstacles = max(counts) if len(counts) > 1 else None
-    for ch in chunks(spec, len(problems), chunk):
-        if skip is not None and skip(ch):
-            continue
-        cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype, n_obstacles)
+    todo = [ch for ch in chunks(spec, len(problems), chunk) if skip is None or not skip(ch)]
+
+    def head(ch: Chunk) -> Columns:
         n = ch.hi - ch.lo
-        head = {
+        return {
             "config": np.full(n, problems[ch.case].name, dtype=object),
             "run": np.arange(ch.lo, ch.hi, dtype=np.int64) + ch.case * spec.runs,
         }
-        yield ch, {**head, **cols}
+
+    if client is None:
+        for ch in todo:
+            cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype, n_obstacles)
+            yield ch, {**head(ch), **cols}
+        return
+    # host arrays travel to the workers (a jax.Array would pickle through the device)
+    shipped = [jax.tree.map(np.asarray, p) for p in problems]
+    dtype_name = np.dtype(dtype).name
+    config = WorkerConfig(precision=dtype_name, cache_dir=None if cache_dir is None else str(cache_dir))
+    calls = (
+        (ch, run_chunk, (shipped[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype_name, n_obstacles))
+        for ch in todo
+    )
+
+    def describe(ch) -> str:
+        return f"chunk {ch.position} (config {problems[ch.case].name!r}, runs {ch.lo}:{ch.hi})"
+
+    for ch, cols, info in submit_all(client, calls, config, describe=describe):
+        if on_call is not None:
+            on_call(ch, info)
+        yield ch, {**head(ch), **cols}
 
 
 def run_sweep(
@@ -454,6 +489,8 @@ def run_sweep(
     dtype=np.float32,
     progress: Callable[[int, int], None] | None = None,
     max_runs: int = MAX_RUNS,
+    client=None,
+    cache_dir=None,
 ) -> Columns:
     """Runs a whole sweep in memory and returns its NumPy columns, a row per run.
 
@@ -468,6 +505,9 @@ def run_sweep(
         float64 needs ``jax_enable_x64``).
       progress: called as ``progress(runs_done, runs_total)`` after each chunk.
       max_runs: refuse (SweepError) a sweep of more runs than this.
+      client: a ``dask.distributed.Client``: the chunks run on its cluster
+        (see :func:`iter_chunks`); the table is the same, row for row.
+      cache_dir: with ``client``, a persistent compilation cache folder the workers share.
 
     Returns:
       column name -> (R,) array: ``config`` (str), ``run`` (int64), the axes
@@ -476,14 +516,24 @@ def run_sweep(
     """
     problems = [problems] if isinstance(problems, Problem) else list(problems)
     total, done, parts = len(problems) * spec.runs, 0, []
-    for ch, cols in iter_chunks(problems, spec, options=options, chunk=chunk, dtype=dtype, max_runs=max_runs):
-        parts.append(cols)
+    for ch, cols in iter_chunks(
+        problems,
+        spec,
+        options=options,
+        chunk=chunk,
+        dtype=dtype,
+        max_runs=max_runs,
+        client=client,
+        cache_dir=cache_dir,
+    ):
+        parts.append((ch.position, cols))
         done += ch.hi - ch.lo
         if progress is not None:
             progress(done, total)
     if not parts:
         return {}
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    parts.sort(key=lambda p: p[0])  # a cluster returns chunks as they finish
+    return {k: np.concatenate([p[k] for _, p in parts]) for k in parts[0][1]}
 
 
 def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:

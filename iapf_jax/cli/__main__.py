@@ -2,4 +2,5 @@
 
 from . import entry
 
-entry()
+if __name__ == "__main__":  # not when a spawned process (a Dask worker) imports this module as its main
+    entry()

@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 
-from ..io.cache import cache_disabled, enable_compilation_cache
+from ..cache import cache_disabled, enable_compilation_cache
 from . import plot, reproduce, run, suite, sweep, tune
 from .common import USER_ERRORS, Parser, set_xla_flags
 

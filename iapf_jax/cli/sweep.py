@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import sweep as sw
+from ..cache import cache_disabled, default_cache_dir
+from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, connect, local_client, require_dask
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest
 from ..io.tables import FORMATS, TableError, column, format_for, read_table
@@ -60,6 +62,17 @@ def add_parser(sub) -> None:
     p.add_argument("--format", choices=list(FORMATS), default=None, help="default: from the suffix of --out")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from PATH.parts/")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    where = p.add_argument_group("on a Dask cluster (the cluster extra: " + DASK_HINT + ")")
+    run_on = where.add_mutually_exclusive_group()
+    run_on.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="send the chunks to the workers of this running Dask scheduler"
+    )
+    run_on.add_argument(
+        "--local-cluster", type=int, metavar="N", help="start N local worker processes and send the chunks to them"
+    )
+    where.add_argument(
+        "--worker-threads", type=int, default=1, metavar="T", help="threads per --local-cluster worker (default 1)"
+    )
     p.set_defaults(func=main)
 
 
@@ -165,6 +178,16 @@ def main(args) -> int:
         raise UsageError(f"--chunk must be at most {MAX_CHUNK}, got {args.chunk}")
     if args.max_runs < 1:
         raise UsageError(f"--max-runs must be >= 1, got {args.max_runs}")
+    if args.local_cluster is not None and args.local_cluster < 1:
+        raise UsageError(f"--local-cluster must be >= 1, got {args.local_cluster}")
+    if args.worker_threads < 1:
+        raise UsageError(f"--worker-threads must be >= 1, got {args.worker_threads}")
+    on_cluster = args.scheduler is not None or args.local_cluster is not None
+    if on_cluster:
+        try:
+            require_dask()
+        except ClusterError as err:
+            raise UsageError(str(err)) from None
     spec = _spec(args)
     try:
         sw.check_sweep(spec, len(args.configs), dtype_of(args.precision), args.max_runs)
@@ -199,12 +222,48 @@ def main(args) -> int:
         return _already_done(out, store)
     store.open(args.resume)
     try:
-        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt)
+        if not on_cluster:
+            return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, None)
+        try:
+            with _client(args) as client:
+                return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
+        except CallFailed as err:
+            saved = f"the other chunks are saved in {store.parts} (--resume runs only what is missing)"
+            print(f"iapf: error: {err}; {saved}", file=sys.stderr)
+            return 1
+        except ClusterError as err:
+            raise UsageError(str(err)) from None
     finally:
         store.close()
 
 
-def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str) -> int:
+def _client(args):
+    if args.scheduler is not None:
+        return connect(args.scheduler)
+    return local_client(args.local_cluster, args.worker_threads)
+
+
+class WorkerCosts:
+    """Compile seconds and chunks per worker, for the closing line of a cluster sweep."""
+
+    def __init__(self) -> None:
+        self.workers: dict[str, list[float]] = {}
+
+    def __call__(self, ch: sw.Chunk, info: CallInfo) -> None:
+        w = self.workers.setdefault(info.worker, [0.0, 0, 0])
+        w[0] += info.compile_s
+        w[1] += 1
+        w[2] += info.cache_hits
+
+    def line(self) -> str:
+        parts = [
+            f"{name} {int(n)} chunks, compile {c:.1f} s" + (f" ({int(h)} from cache)" if h else "")
+            for name, (c, n, h) in sorted(self.workers.items())
+        ]
+        return f"workers: {len(parts)}: " + "; ".join(parts)
+
+
+def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, client) -> int:
     all_chunks = sw.chunks(spec, len(problems), chunk)
     total = store.manifest["runs"]
     damaged = store.damaged(all_chunks)
@@ -214,13 +273,28 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
     if done:
         print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
     bar = Progress(total, done, sys.stderr, not args.no_progress)
+    costs = WorkerCosts()
+    # on a cluster the chunks come back as they finish, and the driver writes each as it comes
+    # (workers need no shared file system, and the parts keep one writer, its lock and its checks)
+    cache = None if args.no_cache or cache_disabled() else str(default_cache_dir())
     for ch, cols in sw.iter_chunks(
-        problems, spec, options=options, chunk=chunk, dtype=np.dtype(dtype), skip=store.has, max_runs=args.max_runs
+        problems,
+        spec,
+        options=options,
+        chunk=chunk,
+        dtype=np.dtype(dtype),
+        skip=store.has,
+        max_runs=args.max_runs,
+        client=client,
+        cache_dir=cache,
+        on_call=costs,
     ):
         store.write(ch, cols)
         done += ch.hi - ch.lo
         bar(done)
     bar(done, final=True)
+    if client is not None and costs.workers:
+        print(costs.line(), file=sys.stderr)
     status, d_trav = store.finish(all_chunks, fmt)
     print(f"wrote {out} ({len(status)} rows, {fmt})", file=sys.stderr)
     print(summary(status, d_trav))

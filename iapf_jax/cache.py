@@ -13,7 +13,7 @@ from pathlib import Path
 import jax
 import jaxlib
 
-from .._version import __version__
+from ._version import __version__
 
 ENV_DIR = "IAPF_CACHE_DIR"  # where the cache lives (overrides the default)
 ENV_OFF = "IAPF_NO_CACHE"  # set (to anything but "" or "0") to switch the cache off

@@ -1,0 +1,280 @@
+"""Work on a Dask cluster: calls sent to workers, results back as they finish, faults told apart.
+
+Dask distributed is optional (the ``cluster`` extra); nothing imports it until
+a client is used. :func:`submit_all` is the driver's side: it keeps a bounded
+window of calls in flight (so the driver holds a few results at a time,
+whatever the number of calls) and yields each result as it arrives.
+
+Faults, as Dask tells them apart:
+
+- a worker that dies (killed, out of memory, its machine lost) loses the calls
+  it held; the scheduler runs them again on another worker, and each call's
+  result still comes back once (a call that kills its worker
+  ``distributed.scheduler.allowed-failures`` + 1 times fails, as below);
+- a call that raises fails at once, without a retry (a deterministic error
+  would fail again); the others go on, and :class:`CallFailed` is raised after
+  the last of them is back.
+
+On the worker, :func:`remote_call` sets the process up once before its first
+call (see :func:`configure_worker`) and measures the compile time of each call.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import socket
+import time
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
+from typing import Any, TypeVar
+
+import jax
+
+from .cache import enable_compilation_cache
+
+K = TypeVar("K", bound=Hashable)
+DASK_HINT = "pip install 'iapf-jax[cluster]'"
+# Calls in flight per worker thread: enough that a worker never waits on the driver.
+WINDOW_PER_THREAD = 2
+# JAX's compile events (seconds): tracing, lowering, XLA compile (or persistent-cache read).
+_COMPILE_EVENTS = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/backend_compile_duration",
+)
+
+
+class ClusterError(RuntimeError):
+    """The cluster cannot be used as asked (Dask missing, no scheduler); ``str(err)`` is one line."""
+
+
+class CallFailed(ClusterError):
+    """One or more calls failed on the cluster; the first failure is in the message.
+
+    Attributes:
+      failures: ``[(key, one-line reason), ...]`` of every failed call, in the order they failed.
+    """
+
+    def __init__(self, message: str, failures: Sequence[tuple[Hashable, str]]):
+        super().__init__(message)
+        self.failures = list(failures)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkerConfig:
+    """How a worker process is set up before its first call.
+
+    Attributes:
+      precision: ``"float32"`` or ``"float64"`` (x64 on, and XLA code without FMA,
+        as ``iapf sweep --precision float64`` does in process: rows equal bit for bit).
+      cache_dir: a persistent compilation cache folder shared by the workers (a
+        worker that finds a program there skips its compile), or None.
+    """
+
+    precision: str = "float32"
+    cache_dir: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class CallInfo:
+    """What one call cost on its worker.
+
+    Attributes:
+      worker: ``host:pid`` of the worker process.
+      compile_s: seconds of tracing, lowering and compiling (or reading the cache) in the call.
+      cache_hits: programs the call read from the persistent compilation cache.
+      wall_s: seconds of the whole call on the worker.
+    """
+
+    worker: str
+    compile_s: float
+    cache_hits: int
+    wall_s: float
+
+
+class _ProcessState:
+    """The set-up of this worker process (one per process: JAX's flags and caches are per process)."""
+
+    def __init__(self) -> None:
+        self.config: WorkerConfig | None = None
+        self.compile_s = 0.0
+        self.cache_hits = 0
+
+    def on_duration(self, event: str, duration_secs: float, **kwargs: str | int) -> None:
+        if event in _COMPILE_EVENTS:
+            self.compile_s += duration_secs
+
+    def on_event(self, event: str, **kwargs: str | int) -> None:
+        if event == "/jax/compilation_cache/cache_hits":
+            self.cache_hits += 1
+
+
+_PROCESS = _ProcessState()
+
+
+def _set_xla_flag(name: str, value: str) -> None:
+    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(name + "=")]
+    os.environ["XLA_FLAGS"] = " ".join(kept + [f"{name}={value}"])
+
+
+def configure_worker(config: WorkerConfig) -> None:
+    """Sets this process up for calls of ``config`` (once; later calls must agree).
+
+    Before JAX's first computation in the process: one host device (the worker
+    is the unit of parallelism; Dask threads give it more), and in float64 no
+    FMA in XLA's code (``--xla_cpu_max_isa=AVX``), as the ``iapf`` command sets
+    it. Then x64 for float64, the compilation cache, and listeners that count
+    compile time. A worker that already ran JAX code before its first call
+    keeps the flags it started with.
+
+    Raises:
+      ClusterError: a float64 call on a worker set up for float32 (its code may use FMA).
+    """
+    state = _PROCESS
+    if state.config is None:
+        _set_xla_flag("--xla_force_host_platform_device_count", "1")
+        if config.precision == "float64":
+            _set_xla_flag("--xla_cpu_max_isa", "AVX")
+        jax.monitoring.register_event_duration_secs_listener(state.on_duration)
+        jax.monitoring.register_event_listener(state.on_event)
+        if config.cache_dir is not None:
+            try:
+                enable_compilation_cache(config.cache_dir)
+            except OSError:  # a folder this worker cannot make: it compiles for itself
+                pass
+        state.config = config
+    elif config.precision == "float64" and state.config.precision != "float64":
+        raise ClusterError(
+            f"worker {socket.gethostname()}:{os.getpid()} was set up for float32 work; "
+            "run float64 sweeps on fresh workers (restart them)"
+        )
+    if config.precision == "float64":
+        jax.config.update("jax_enable_x64", True)
+
+
+def remote_call(config: WorkerConfig, fn: Callable, *args) -> tuple[Any, CallInfo]:
+    """Runs ``fn(*args)`` on a worker set up for ``config``; returns ``(result, CallInfo)``."""
+    configure_worker(config)
+    state = _PROCESS
+    c0, h0, t0 = state.compile_s, state.cache_hits, time.perf_counter()
+    out = fn(*args)
+    info = CallInfo(
+        worker=f"{socket.gethostname()}:{os.getpid()}",
+        compile_s=state.compile_s - c0,
+        cache_hits=state.cache_hits - h0,
+        wall_s=time.perf_counter() - t0,
+    )
+    return out, info
+
+
+def require_dask():
+    """The ``distributed`` module; ClusterError (with the one-line install) when it is missing."""
+    try:
+        import distributed
+    except ImportError:
+        raise ClusterError(f"the cluster backend needs Dask distributed: {DASK_HINT}") from None
+    return distributed
+
+
+def worker_threads(client) -> int:
+    """The number of worker threads of ``client``'s cluster now (at least 1)."""
+    info = client.scheduler_info(n_workers=-1)
+    return max(sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()), 1)
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def submit_all(
+    client,
+    calls: Iterable[tuple[K, Callable, tuple]],
+    config: WorkerConfig,
+    *,
+    window: int | None = None,
+    describe: Callable[[K], str] = str,
+) -> Iterator[tuple[K, Any, CallInfo]]:
+    """Runs ``fn(*args)`` of every ``(key, fn, args)`` on ``client``'s workers; yields ``(key, result, info)``.
+
+    Results come in the order they finish, each once. At most ``window`` calls
+    are in flight (default :data:`WINDOW_PER_THREAD` per worker thread), so the
+    driver's memory stays that of a few results.
+
+    Raises:
+      CallFailed: after every other call is back, when a call raised or
+        killed its workers too often; its message names ``describe(key)`` of
+        the first such call and the reason.
+    """
+    distributed = require_dask()
+    window = window or WINDOW_PER_THREAD * worker_threads(client)
+    todo = iter(calls)
+    keys: dict[Any, K] = {}
+    failures: list[tuple[K, str]] = []
+
+    def submit(item) -> Any:
+        key, fn, args = item
+        # pure=False: a fresh task key per call (a resumed sweep never meets an old result)
+        fut = client.submit(remote_call, config, fn, *args, pure=False, retries=0)
+        keys[fut] = key
+        return fut
+
+    first = [submit(item) for _, item in zip(range(window), todo)]
+    if not first:
+        return
+    running = distributed.as_completed(first, loop=client.loop)
+
+    def submit_next() -> None:
+        item = next(todo, None)
+        if item is not None:
+            running.add(submit(item))
+
+    for fut in running:
+        key = keys.pop(fut)
+        if fut.status == "finished":
+            out, info = fut.result()
+            fut.release()
+            submit_next()
+            yield key, out, info
+            continue
+        exc = fut.exception() if fut.status == "error" else None
+        failures.append((key, _reason(exc) if exc is not None else f"the call was {fut.status}"))
+        fut.release()
+        submit_next()
+    if failures:
+        key, why = failures[0]
+        more = f" ({len(failures) - 1} more failed)" if len(failures) > 1 else ""
+        raise CallFailed(f"{describe(key)} failed: {why}{more}", failures)
+
+
+@contextlib.contextmanager
+def local_client(n_workers: int, threads: int = 1) -> Iterator[Any]:
+    """``with local_client(2) as client:`` a client of a new cluster of ``n_workers`` local processes.
+
+    Each worker has ``threads`` threads and no dashboard; the cluster stops with the block.
+    """
+    distributed = require_dask()
+    with (
+        distributed.LocalCluster(
+            n_workers=n_workers, threads_per_worker=threads, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster, set_as_default=False) as client,
+    ):
+        yield client
+
+
+@contextlib.contextmanager
+def connect(address: str, timeout: float = 10.0) -> Iterator[Any]:
+    """``with connect("tcp://HOST:PORT") as client:`` a client of a running scheduler.
+
+    Raises:
+      ClusterError: no scheduler answers at ``address`` within ``timeout`` seconds.
+    """
+    distributed = require_dask()
+    try:
+        client = distributed.Client(address, timeout=timeout, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise ClusterError(f"no Dask scheduler answers at {address}: {_reason(err)}") from None
+    with client:
+        yield client
