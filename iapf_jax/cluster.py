@@ -257,7 +257,11 @@ def local_client(n_workers: int, threads: int = 1) -> Iterator[Any]:
     distributed = require_dask()
     with (
         distributed.LocalCluster(
-            n_workers=n_workers, threads_per_worker=threads, processes=True, dashboard_address=None
+            n_workers=n_workers,
+            threads_per_worker=threads,
+            processes=True,
+            # no dashboard, and its HTTP server on a free port (the default 8787 may be taken)
+            scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
         ) as cluster,
         distributed.Client(cluster, set_as_default=False) as client,
     ):
@@ -265,15 +269,17 @@ def local_client(n_workers: int, threads: int = 1) -> Iterator[Any]:
 
 
 @contextlib.contextmanager
-def connect(address: str, timeout: float = 10.0) -> Iterator[Any]:
+def connect(address: str, timeout: float | None = None) -> Iterator[Any]:
     """``with connect("tcp://HOST:PORT") as client:`` a client of a running scheduler.
 
     Raises:
-      ClusterError: no scheduler answers at ``address`` within ``timeout`` seconds.
+      ClusterError: no scheduler answers at ``address`` within ``timeout`` seconds
+        (default: Dask's ``distributed.comm.timeouts.connect``, 30 s).
     """
     distributed = require_dask()
     try:
-        client = distributed.Client(address, timeout=timeout, set_as_default=False)
+        kwargs = {} if timeout is None else {"timeout": timeout}
+        client = distributed.Client(address, set_as_default=False, **kwargs)
     except (OSError, TimeoutError, ValueError) as err:
         raise ClusterError(f"no Dask scheduler answers at {address}: {_reason(err)}") from None
     with client:

@@ -15,7 +15,7 @@ ROOT = PKG.parent
 
 # Layers, lowest first: a module may import its own layer and the layers below.
 CORE = {"_version", "types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "tune", "paper"}
-CORE |= {"worlds", "shortest", "collision", "shortcut", "portfolio"}
+CORE |= {"worlds", "shortest", "collision", "shortcut", "portfolio", "cache", "cluster"}
 LAYER = {"core": 0, "io": 1, "plotting": 1, "cli": 2}
 
 
