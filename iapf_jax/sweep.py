@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -394,6 +394,31 @@ def run_chunk(
     return cols
 
 
+def chunk_rows(
+    problem: Problem,
+    spec: SweepSpec,
+    ch: Chunk,
+    chunk: int,
+    options: Options,
+    dtype,
+    n_obstacles: int | None = None,
+    encode: Callable[[Columns], Any] | None = None,
+):
+    """The table rows of chunk ``ch``: ``config``, ``run`` (global id), the axes and the metrics.
+
+    ``encode``, when given, is applied to the columns and its result returned
+    instead (on a cluster: the part's Parquet bytes, made on the worker).
+    """
+    cols = run_chunk(problem, spec, ch.lo, ch.hi, chunk, options, dtype, n_obstacles)
+    n = ch.hi - ch.lo
+    rows = {
+        "config": np.full(n, problem.name, dtype=object),
+        "run": np.arange(ch.lo, ch.hi, dtype=np.int64) + ch.case * spec.runs,
+        **cols,
+    }
+    return rows if encode is None else encode(rows)
+
+
 def _options_per_problem(problems: Sequence[Problem], options) -> list[Options]:
     if options is None:
         return [Options(max_steps=p.max_steps) for p in problems]
@@ -421,7 +446,8 @@ def iter_chunks(
     client=None,
     cache_dir=None,
     on_call: Callable[[Chunk, CallInfo], None] | None = None,
-) -> Iterator[tuple[Chunk, Columns]]:
+    encode: Callable[[Columns], Any] | None = None,
+) -> Iterator[tuple[Chunk, Any]]:
     """Yields ``(chunk, columns)`` for each chunk not skipped: in run order, or as they finish on a cluster.
 
     ``options`` is one :class:`Options` for every problem or one per problem
@@ -436,6 +462,10 @@ def iter_chunks(
     persistent compilation cache ``cache_dir`` (a folder every worker can
     reach) when another worker put it there. ``on_call(chunk, info)`` gets
     what each chunk cost on its worker (:class:`iapf_jax.cluster.CallInfo`).
+    ``encode(columns)``, when given, runs where the chunk ran (a picklable
+    function, e.g. ``functools.partial`` of a module-level one) and its result
+    is yielded in place of the columns: ``iapf sweep`` makes each part's
+    Parquet bytes on the worker, so the driver only writes them.
 
     Raises (before any run): SweepError if the sweep has more than ``max_runs``
     runs or a value overflows ``dtype``. On a cluster, after every other chunk
@@ -448,36 +478,27 @@ def iter_chunks(
     # worlds of different sizes padded to the largest: one compiled program for all
     counts = {int(np.shape(p.env.obstacles)[0]) for p in problems}
     n_obstacles = max(counts) if len(counts) > 1 else None
-    todo = [ch for ch in chunks(spec, len(problems), chunk) if skip is None or not skip(ch)]
-
-    def head(ch: Chunk) -> Columns:
-        n = ch.hi - ch.lo
-        return {
-            "config": np.full(n, problems[ch.case].name, dtype=object),
-            "run": np.arange(ch.lo, ch.hi, dtype=np.int64) + ch.case * spec.runs,
-        }
-
+    todo = (ch for ch in chunks(spec, len(problems), chunk) if skip is None or not skip(ch))
     if client is None:
         for ch in todo:
-            cols = run_chunk(problems[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype, n_obstacles)
-            yield ch, {**head(ch), **cols}
+            yield ch, chunk_rows(problems[ch.case], spec, ch, chunk, per_problem[ch.case], dtype, n_obstacles, encode)
         return
     # host arrays travel to the workers (a jax.Array would pickle through the device)
     shipped = [jax.tree.map(np.asarray, p) for p in problems]
     dtype_name = np.dtype(dtype).name
     config = WorkerConfig(precision=dtype_name, cache_dir=None if cache_dir is None else str(cache_dir))
     calls = (
-        (ch, run_chunk, (shipped[ch.case], spec, ch.lo, ch.hi, chunk, per_problem[ch.case], dtype_name, n_obstacles))
+        (ch, chunk_rows, (shipped[ch.case], spec, ch, chunk, per_problem[ch.case], dtype_name, n_obstacles, encode))
         for ch in todo
     )
 
     def describe(ch) -> str:
         return f"chunk {ch.position} (config {problems[ch.case].name!r}, runs {ch.lo}:{ch.hi})"
 
-    for ch, cols, info in submit_all(client, calls, config, describe=describe):
+    for ch, rows, info in submit_all(client, calls, config, describe=describe):
         if on_call is not None:
             on_call(ch, info)
-        yield ch, {**head(ch), **cols}
+        yield ch, rows
 
 
 def run_sweep(
@@ -547,23 +568,109 @@ def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:
       ``{"runs", "counts": {label: n}, "success_rate", "d_trav": {mean, std,
       min, median, max} or None}`` (``d_trav`` None when no run reached).
     """
-    status = np.asarray(status)
-    if status.dtype.kind not in "iu":  # labels -> codes, so that memory stays 1 byte a row
-        status = Status.codes(status)
-    n = len(status)
-    counts = {s.label: int(np.count_nonzero(status == s)) for s in Status}
-    reached = status == Status.REACHED
-    stats = None
-    if reached.any():
-        d = np.asarray(d_trav)[reached].astype(np.float64)
-        stats = {
-            "mean": float(d.mean()),
-            "std": float(d.std()),
-            "min": float(d.min()),
-            "median": float(np.median(d)),
-            "max": float(d.max()),
-        }
-    return {"runs": n, "counts": counts, "success_rate": float(np.mean(reached)) if n else 0.0, "d_trav": stats}
+    return summarize_pieces(lambda: [(status, d_trav)])
+
+
+# Summaries keep the reached D_trav values in memory up to this many; beyond, the median is
+# selected exactly in passes over the pieces (memory of one piece).
+SUMMARY_IN_MEMORY = 2**22
+_RADIX_BITS = 16
+
+
+def _ordered_bits(x: np.ndarray) -> np.ndarray:
+    """float64 -> uint64 whose integer order is the float order (for a radix selection)."""
+    b = np.ascontiguousarray(x, np.float64).view(np.uint64)
+    return np.where(b >> np.uint64(63), ~b, b | np.uint64(1 << 63))
+
+
+def _from_ordered_bits(u: int) -> float:
+    b = (u & ~(1 << 63)) if u >> 63 else (~u & (2**64 - 1))
+    return float(np.array([b], np.uint64).view(np.float64)[0])
+
+
+def _select(values: Callable[[], Iterator[np.ndarray]], ranks: Sequence[int]) -> list[float]:
+    """The ``ranks``-th smallest (0-based) of every value ``values()`` yields: exact, in 64 / 16 passes."""
+    prefix = dict.fromkeys(ranks, 0)
+    rem = {k: k for k in ranks}
+    for level in range(64 // _RADIX_BITS):
+        shift = np.uint64(64 - _RADIX_BITS * (level + 1))
+        hist = {p: np.zeros(2**_RADIX_BITS, np.int64) for p in set(prefix.values())}
+        for x in values():
+            u = _ordered_bits(x)
+            high = u >> (shift + np.uint64(_RADIX_BITS)) if level else np.zeros_like(u)
+            digit = ((u >> shift) & np.uint64(2**_RADIX_BITS - 1)).astype(np.intp)
+            for p, h in hist.items():
+                h += np.bincount(digit[high == np.uint64(p)], minlength=2**_RADIX_BITS)
+        for k in ranks:
+            cum = np.cumsum(hist[prefix[k]])
+            d = int(np.searchsorted(cum, rem[k], side="right"))
+            rem[k] -= int(cum[d - 1]) if d else 0
+            prefix[k] = (prefix[k] << _RADIX_BITS) | d
+    return [_from_ordered_bits(prefix[k]) for k in ranks]
+
+
+def summarize_pieces(
+    pieces: Callable[[], Iterable[tuple[np.ndarray, np.ndarray]]], in_memory: int = SUMMARY_IN_MEMORY
+) -> dict:
+    """:func:`summarize` of a table read in pieces, in memory of one piece whatever its size.
+
+    Args:
+      pieces: ``pieces()`` yields ``(status, d_trav)`` pieces of the table; it
+        is called again for each pass of an exact median over more than
+        ``in_memory`` reached runs (4 more passes).
+      in_memory: up to this many reached runs the median is taken in memory.
+
+    Returns:
+      the dict of :func:`summarize` (the same counts and median; mean and std
+      to rounding).
+    """
+    counts = np.zeros(len(Status), np.int64)
+    n, mean, m2 = 0, 0.0, 0.0
+    lo, hi = math.inf, -math.inf
+    kept: list[np.ndarray] | None = []
+
+    def reached(status, d_trav) -> tuple[np.ndarray, np.ndarray]:
+        status = np.asarray(status)
+        if status.dtype.kind not in "iu":  # labels -> codes
+            status = Status.codes(status)
+        return status, np.asarray(d_trav)[status == Status.REACHED].astype(np.float64)
+
+    for status, d_trav in pieces():
+        codes, d = reached(status, d_trav)
+        counts += np.bincount(codes, minlength=len(Status))[: len(Status)]
+        if not len(d):
+            continue
+        # Chan et al.: the moments of two parts combined
+        k, mk = len(d), float(d.mean())
+        m2k = float(((d - mk) ** 2).sum())
+        delta, total = mk - mean, n + k
+        mean += delta * k / total
+        m2 += m2k + delta**2 * n * k / total
+        n = total
+        lo, hi = min(lo, float(d.min())), max(hi, float(d.max()))
+        if kept is not None:
+            kept.append(d)
+            if n > in_memory:
+                kept = None
+    runs = int(counts.sum())
+    out: dict = {
+        "runs": runs,
+        "counts": {s.label: int(counts[s]) for s in Status},
+        "success_rate": float(counts[Status.REACHED] / runs) if runs else 0.0,
+        "d_trav": None,
+    }
+    if n:
+        if kept is not None:
+            median = float(np.median(np.concatenate(kept)))
+        else:
+
+            def values() -> Iterator[np.ndarray]:
+                for status, d_trav in pieces():
+                    yield reached(status, d_trav)[1]
+
+            median = float(np.mean(_select(values, sorted({(n - 1) // 2, n // 2}))))
+        out["d_trav"] = {"mean": mean, "std": math.sqrt(m2 / n), "min": lo, "median": median, "max": hi}
+    return out
 
 
 def row_values(row: dict, names: Sequence[str]) -> Columns:

@@ -136,14 +136,14 @@ def _cli(out, *extra):
 def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_saved(
     client, reference, tmp_path, capsys, monkeypatch
 ):
-    real = sw.run_chunk
+    real = sw.chunk_rows
 
-    def bad_at_128(problem, spec, lo, hi, *rest):  # a local function: cloudpickle sends it by value
-        if lo == 128:
+    def bad_at_128(problem, spec, ch, *rest):  # a local function: cloudpickle sends it by value
+        if ch.lo == 128:
             raise ValueError("a value slipped past validation")
-        return real(problem, spec, lo, hi, *rest)
+        return real(problem, spec, ch, *rest)
 
-    monkeypatch.setattr(sw, "run_chunk", bad_at_128)
+    monkeypatch.setattr(sw, "chunk_rows", bad_at_128)
     out = tmp_path / "t.parquet"
     address = client.scheduler.address
     assert main(_cli(out, "--scheduler", address)) == 1
@@ -154,7 +154,7 @@ def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_sav
     assert not out.exists()
     parts = sorted(p.name for p in Path(str(out) + ".parts").glob("chunk-*.parquet"))
     assert parts == [f"chunk-{i:06d}.parquet" for i in range(10) if i != 2]
-    monkeypatch.setattr(sw, "run_chunk", real)  # the cause fixed: --resume runs the one chunk left
+    monkeypatch.setattr(sw, "chunk_rows", real)  # the cause fixed: --resume runs the one chunk left
     assert main(_cli(out, "--scheduler", address, "--resume")) == 0
     assert "resuming: 576 of 640 runs already done" in capsys.readouterr().err
     _same_table(out, reference)

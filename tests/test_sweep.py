@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from iapf_jax import Status
 from iapf_jax import sweep as sw
@@ -316,3 +318,34 @@ def test_plot_rejects_text_axes_and_csv_path_reruns(tmp_path, capsys):
     assert "--x config: column" in err and "is not numeric" in err
     err = _one_line_error(capsys, ["plot", str(out), "--kind", "paths", "--config", E1, "--rows", "0,1"])
     assert "no sweep metadata" in err
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    n=st.integers(1, 3000),
+    piece=st.integers(1, 500),
+    seed=st.integers(0, 2**32 - 1),
+    ties=st.booleans(),
+    float32=st.booleans(),
+)
+def test_a_summary_read_in_pieces_equals_the_summary_in_memory(n, piece, seed, ties, float32):
+    rng = np.random.default_rng(seed)
+    status = rng.choice(np.array(Status.labels()), n)
+    d = rng.normal(10.0, 3.0, n) * (rng.random(n) < 0.9)  # zeros and negatives too
+    d = np.round(d, 1) if ties else d
+    d = d.astype(np.float32 if float32 else np.float64)
+    whole = sw.summarize(status, d)
+
+    def pieces():
+        return [(status[i : i + piece], d[i : i + piece]) for i in range(0, n, piece)]
+
+    streamed = sw.summarize_pieces(pieces, in_memory=0)  # the exact radix selection of the median
+    assert streamed["counts"] == whole["counts"] and streamed["runs"] == n
+    if whole["d_trav"] is None:
+        assert streamed["d_trav"] is None
+        return
+    ref = d[status == "reached"].astype(np.float64)
+    assert streamed["d_trav"]["median"] == whole["d_trav"]["median"] == np.median(ref)
+    assert streamed["d_trav"]["min"] == ref.min() and streamed["d_trav"]["max"] == ref.max()
+    np.testing.assert_allclose(streamed["d_trav"]["mean"], ref.mean(), rtol=1e-12)
+    np.testing.assert_allclose(streamed["d_trav"]["std"], ref.std(), rtol=1e-9, atol=1e-12)

@@ -14,8 +14,8 @@ from .. import sweep as sw
 from ..cache import cache_disabled, default_cache_dir
 from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, connect, local_client, require_dask
 from ..io.config import load_config
-from ..io.store import SweepStore, config_digest
-from ..io.tables import FORMATS, TableError, column, format_for, read_table
+from ..io.store import SweepStore, config_digest, summarize_table
+from ..io.tables import FORMATS, TableError, format_for, read_table
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
@@ -121,9 +121,8 @@ def _names(paths: list[str], problems) -> list[str]:
     return names if len(set(names)) == len(names) else [str(p) for p in paths]
 
 
-def summary(status: np.ndarray, d_trav: np.ndarray) -> str:
-    """The text of :func:`iapf_jax.sweep.summarize`: counts per status, success rate, D_trav statistics."""
-    s = sw.summarize(status, d_trav)
+def summary(s: dict) -> str:
+    """The text of a :func:`iapf_jax.sweep.summarize` dict: counts per status, success rate, D_trav statistics."""
     n = s["runs"]
     lines = [f"runs: {n}"]
     for label, k in s["counts"].items():
@@ -158,7 +157,7 @@ def _already_done(out: Path, store: SweepStore) -> int:
             "drop --resume to overwrite it"
         )
     print(f"{out} is already complete (nothing to resume)", file=sys.stderr)
-    print(summary(column(table, "status"), column(table, "d_trav")))
+    print(summary(summarize_table(out)))
     return 0
 
 
@@ -244,21 +243,23 @@ def _client(args):
 
 
 class WorkerCosts:
-    """Compile seconds and chunks per worker, for the closing line of a cluster sweep."""
+    """Chunks, busy and compile seconds per worker, for the closing line of a cluster sweep."""
 
     def __init__(self) -> None:
-        self.workers: dict[str, list[float]] = {}
+        self.workers: dict[str, dict[str, float]] = {}
 
     def __call__(self, ch: sw.Chunk, info: CallInfo) -> None:
-        w = self.workers.setdefault(info.worker, [0.0, 0, 0])
-        w[0] += info.compile_s
-        w[1] += 1
-        w[2] += info.cache_hits
+        w = self.workers.setdefault(info.worker, {"chunks": 0, "busy": 0.0, "compile": 0.0, "hits": 0})
+        w["chunks"] += 1
+        w["busy"] += info.wall_s
+        w["compile"] += info.compile_s
+        w["hits"] += info.cache_hits
 
     def line(self) -> str:
         parts = [
-            f"{name} {int(n)} chunks, compile {c:.1f} s" + (f" ({int(h)} from cache)" if h else "")
-            for name, (c, n, h) in sorted(self.workers.items())
+            f"{name} {int(w['chunks'])} chunks, busy {w['busy']:.1f} s, compile {w['compile']:.1f} s"
+            + (f" ({int(w['hits'])} from cache)" if w["hits"] else "")
+            for name, w in sorted(self.workers.items())
         ]
         return f"workers: {len(parts)}: " + "; ".join(parts)
 
@@ -274,8 +275,9 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
     bar = Progress(total, done, sys.stderr, not args.no_progress)
     costs = WorkerCosts()
-    # on a cluster the chunks come back as they finish, and the driver writes each as it comes
-    # (workers need no shared file system, and the parts keep one writer, its lock and its checks)
+    # On a cluster the chunks come back as they finish, as Parquet bytes made on the worker, and the
+    # driver writes each as it comes: workers need no shared file system, the parts keep one writer
+    # (its lock, its checks), and the driver's turn per chunk is one file write.
     cache = None if args.no_cache or cache_disabled() else str(default_cache_dir())
     for ch, cols in sw.iter_chunks(
         problems,
@@ -288,14 +290,18 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         client=client,
         cache_dir=cache,
         on_call=costs,
+        encode=None if client is None else store.encoder(),
     ):
-        store.write(ch, cols)
+        if client is None:
+            store.write(ch, cols)
+        else:
+            store.write_part(ch, cols)
         done += ch.hi - ch.lo
         bar(done)
     bar(done, final=True)
     if client is not None and costs.workers:
         print(costs.line(), file=sys.stderr)
-    status, d_trav = store.finish(all_chunks, fmt)
-    print(f"wrote {out} ({len(status)} rows, {fmt})", file=sys.stderr)
-    print(summary(status, d_trav))
+    result = store.finish(all_chunks, fmt)
+    print(f"wrote {out} ({result['runs']} rows, {fmt})", file=sys.stderr)
+    print(summary(result))
     return 0

@@ -13,18 +13,19 @@ part is missing or damaged, and gives the same table.
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import os
 import shutil
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..sweep import METRICS, Chunk, Columns
+from ..sweep import METRICS, Chunk, Columns, summarize_pieces
 from .atomic import atomic_write_bytes, remove_stale_temporaries
 from .tables import columns_to_table, status_codes, write_tables
 
@@ -34,6 +35,15 @@ _DIGEST_KEY = b"iapf_manifest_sha256"
 
 class StoreError(ValueError):
     """A sweep store that cannot be used as asked; ``str(err)`` is one line."""
+
+
+def encode_part(cols: Columns, digest: bytes) -> bytes:
+    """The Parquet bytes of one part: ``cols`` tagged with the manifest ``digest``."""
+    table = columns_to_table(cols)
+    table = table.replace_schema_metadata({**(table.schema.metadata or {}), _DIGEST_KEY: digest})
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue().to_pybytes()
 
 
 def config_digest(path) -> str:
@@ -165,32 +175,55 @@ class SweepStore:
         """Runs of ``chunks`` already saved whole."""
         return sum(ch.hi - ch.lo for ch in chunks if self.has(ch))
 
+    def encoder(self) -> Callable[[Columns], bytes]:
+        """``encode(columns) -> bytes``: a part of this store, as :meth:`write_part` takes it (picklable).
+
+        A cluster sweep encodes each part on the worker that ran it, so the
+        driver's turn per chunk is one file write.
+        """
+        return functools.partial(encode_part, digest=self.digest)
+
     def write(self, ch: Chunk, cols: Columns) -> None:
         """Saves the columns of chunk ``ch`` (atomically), tagged with the manifest's digest."""
-        table = columns_to_table(cols)
-        table = table.replace_schema_metadata({**(table.schema.metadata or {}), _DIGEST_KEY: self.digest})
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        atomic_write_bytes(self.part(ch), sink.getvalue().to_pybytes())
+        self.write_part(ch, encode_part(cols, self.digest))
+
+    def write_part(self, ch: Chunk, data: bytes) -> None:
+        """Saves the encoded part ``data`` of chunk ``ch`` (from :meth:`encoder`), atomically."""
+        atomic_write_bytes(self.part(ch), data)
         self._checked[ch.position] = True
 
-    def finish(self, chunks: Sequence[Chunk], fmt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def finish(self, chunks: Sequence[Chunk], fmt: str | None = None) -> dict:
         """Streams every chunk's part into ``out`` (the manifest as metadata), removes the parts.
 
         Returns:
-          (status codes int8, d_trav) of every row, for a summary (5 bytes a row).
+          the summary of the table (:func:`iapf_jax.sweep.summarize_pieces`,
+          read from the parts: memory of one part, whatever the row count).
         """
-        status, d_trav = [], []
 
         def tables() -> Iterator[pa.Table]:
             for ch in chunks:
                 t = pq.read_table(self.part(ch))
-                t = t.replace_schema_metadata({k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY})
-                status.append(status_codes(t.column("status")))
-                d_trav.append(t.column("d_trav").to_numpy())
-                yield t
+                yield t.replace_schema_metadata(
+                    {k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY}
+                )
+
+        def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+            for ch in chunks:
+                t = pq.read_table(self.part(ch), columns=["status", "d_trav"])
+                yield status_codes(t.column("status")), t.column("d_trav").to_numpy()
 
         write_tables(tables(), self.out, fmt, metadata=self.manifest)
+        summary = summarize_pieces(pieces)
         self.close()
         shutil.rmtree(self.parts)
-        return np.concatenate(status), np.concatenate(d_trav)
+        return summary
+
+
+def summarize_table(path) -> dict:
+    """The summary of a written Parquet results table, read a row group at a time."""
+
+    def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for batch in pq.ParquetFile(path).iter_batches(columns=["status", "d_trav"]):
+            yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
+
+    return summarize_pieces(pieces)
