@@ -180,6 +180,15 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
         encode_s[str(size)] = round(statistics.median(enc), 5)
         write_s[str(size)] = round(statistics.median(wr), 5)
     store.close()
+    # the driver's final assembly (parts -> one table, then the summary read back): seconds per row
+    parts = [sw.Chunk(i, 0, 0, chunk) for i in range(50)]
+    store = SweepStore(work / "f.parquet", {"bench": 2})
+    store.open(False)
+    for ch in parts:
+        store.write(ch, cols)
+    t = time.perf_counter()
+    store.finish(parts)
+    finish_s_per_row = (time.perf_counter() - t) / (50 * chunk)
     return {
         "runs": runs,
         "chunk": chunk,
@@ -192,6 +201,7 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
         "overhead_s_per_chunk": round(overhead, 4),
         "worker_encode_s_per_part": encode_s,
         "driver_write_s_per_part": write_s,
+        "driver_finish_s_per_row": round(finish_s_per_row, 12),
         "scheduler_empty_tasks_per_s": round(empty_rate),
     }
 
@@ -206,6 +216,8 @@ def projection(costs: dict, runs: float = 1e9, machines: int = 100, cores: int =
     worker_side = chunks * (costs["overhead_s_per_chunk"] + costs["worker_encode_s_per_part"][str(chunk)]) / workers
     driver = chunks * costs["driver_write_s_per_part"][str(chunk)]
     scheduler = chunks / costs["scheduler_empty_tasks_per_s"]
+    # after the last chunk: the driver assembles the table and reads its summary back, alone
+    finish = runs * costs["driver_finish_s_per_row"]
     parts = {"compute": compute, "worker overhead": worker_side, "driver writes": driver, "scheduler": scheduler}
     return {
         "runs": runs,
@@ -213,9 +225,9 @@ def projection(costs: dict, runs: float = 1e9, machines: int = 100, cores: int =
         "cores_each": cores,
         "chunk": chunk,
         "chunks": chunks,
-        "seconds": {k: round(v, 1) for k, v in parts.items()},
-        "bound_s": round(max(compute + worker_side, driver, scheduler), 1),
-        "dominated_by": max(parts, key=lambda k: parts[k]),
+        "seconds": {**{k: round(v, 1) for k, v in parts.items()}, "final assembly": round(finish, 1)},
+        "bound_s": round(max(compute + worker_side, driver, scheduler) + finish, 1),
+        "dominated_by": max({**parts, "final assembly": finish}.items(), key=lambda kv: kv[1])[0],
     }
 
 

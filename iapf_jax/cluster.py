@@ -25,18 +25,22 @@ import contextlib
 import dataclasses
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import jax
 
+from ._version import __version__
 from .cache import enable_compilation_cache
 
 K = TypeVar("K", bound=Hashable)
 DASK_HINT = "pip install 'iapf-jax[cluster]'"
 # Calls in flight per worker thread: enough that a worker never waits on the driver.
 WINDOW_PER_THREAD = 2
+# How often (seconds) the window follows the number of worker threads.
+RESIZE_S = 2.0
 # JAX's compile events (seconds): tracing, lowering, XLA compile (or persistent-cache read).
 _COMPILE_EVENTS = (
     "/jax/core/compile/jaxpr_trace_duration",
@@ -70,10 +74,12 @@ class WorkerConfig:
         as ``iapf sweep --precision float64`` does in process: rows equal bit for bit).
       cache_dir: a persistent compilation cache folder shared by the workers (a
         worker that finds a program there skips its compile), or None.
+      version: the driver's iapf-jax version; a worker with another one refuses the call.
     """
 
     precision: str = "float32"
     cache_dir: str | None = None
+    version: str = __version__
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,20 +100,28 @@ class CallInfo:
 
 
 class _ProcessState:
-    """The set-up of this worker process (one per process: JAX's flags and caches are per process)."""
+    """The set-up of this worker process (one per process: JAX's flags and caches are per process).
+
+    Compile time is counted per thread (JAX calls the listeners on the thread
+    that compiles), so calls running side by side on a multi-threaded worker
+    each count their own compiles.
+    """
 
     def __init__(self) -> None:
         self.config: WorkerConfig | None = None
-        self.compile_s = 0.0
-        self.cache_hits = 0
+        self.lock = threading.Lock()
+        self.local = threading.local()
+
+    def counters(self) -> tuple[float, int]:
+        return getattr(self.local, "compile_s", 0.0), getattr(self.local, "cache_hits", 0)
 
     def on_duration(self, event: str, duration_secs: float, **kwargs: str | int) -> None:
         if event in _COMPILE_EVENTS:
-            self.compile_s += duration_secs
+            self.local.compile_s = getattr(self.local, "compile_s", 0.0) + duration_secs
 
     def on_event(self, event: str, **kwargs: str | int) -> None:
         if event == "/jax/compilation_cache/cache_hits":
-            self.cache_hits += 1
+            self.local.cache_hits = getattr(self.local, "cache_hits", 0) + 1
 
 
 _PROCESS = _ProcessState()
@@ -118,6 +132,15 @@ def _set_xla_flag(name: str, value: str) -> None:
     os.environ["XLA_FLAGS"] = " ".join(kept + [f"{name}={value}"])
 
 
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge  # private: whether XLA_FLAGS can still take effect
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):
+        return False
+
+
 def configure_worker(config: WorkerConfig) -> None:
     """Sets this process up for calls of ``config`` (once; later calls must agree).
 
@@ -125,44 +148,67 @@ def configure_worker(config: WorkerConfig) -> None:
     is the unit of parallelism; Dask threads give it more), and in float64 no
     FMA in XLA's code (``--xla_cpu_max_isa=AVX``), as the ``iapf`` command sets
     it. Then x64 for float64, the compilation cache, and listeners that count
-    compile time. A worker that already ran JAX code before its first call
-    keeps the flags it started with.
+    compile time.
 
     Raises:
-      ClusterError: a float64 call on a worker set up for float32 (its code may use FMA).
+      ClusterError: another iapf-jax version than the driver's; a float64 call on
+        a worker whose XLA backend started without that flag (it ran JAX code
+        before, or float32 work: restart it).
     """
     state = _PROCESS
-    if state.config is None:
-        _set_xla_flag("--xla_force_host_platform_device_count", "1")
-        if config.precision == "float64":
-            _set_xla_flag("--xla_cpu_max_isa", "AVX")
-        jax.monitoring.register_event_duration_secs_listener(state.on_duration)
-        jax.monitoring.register_event_listener(state.on_event)
-        if config.cache_dir is not None:
-            try:
-                enable_compilation_cache(config.cache_dir)
-            except OSError:  # a folder this worker cannot make: it compiles for itself
-                pass
-        state.config = config
-    elif config.precision == "float64" and state.config.precision != "float64":
-        raise ClusterError(
-            f"worker {socket.gethostname()}:{os.getpid()} was set up for float32 work; "
-            "run float64 sweeps on fresh workers (restart them)"
-        )
+    where = f"worker {socket.gethostname()}:{os.getpid()}"
+    if config.version != __version__:
+        raise ClusterError(f"{where} has iapf-jax {__version__}, the driver {config.version}: install the same")
+    with state.lock:
+        if state.config is None:
+            started = _backend_started()
+            if not started:
+                _set_xla_flag("--xla_force_host_platform_device_count", "1")
+                if config.precision == "float64":
+                    _set_xla_flag("--xla_cpu_max_isa", "AVX")
+            no_fma = "--xla_cpu_max_isa=AVX" in os.environ.get("XLA_FLAGS", "").split()
+            if config.precision == "float64" and started and not no_fma:
+                raise ClusterError(f"{where} started JAX before iapf-jax set it up; give float64 sweeps fresh workers")
+            jax.monitoring.register_event_duration_secs_listener(state.on_duration)
+            jax.monitoring.register_event_listener(state.on_event)
+            if config.cache_dir is not None:
+                try:
+                    enable_compilation_cache(config.cache_dir)
+                except OSError:  # a folder this worker cannot make: it compiles for itself
+                    pass
+            state.config = config
+        elif config.precision == "float64" and state.config.precision != "float64":
+            raise ClusterError(f"{where} was set up for float32 work; give float64 sweeps fresh workers (restart them)")
     if config.precision == "float64":
         jax.config.update("jax_enable_x64", True)
 
 
+class _Failed(NamedTuple):
+    """What :func:`remote_call` returns for a call that raised (Dask sees a success: no worker traceback)."""
+
+    reason: str
+
+
 def remote_call(config: WorkerConfig, fn: Callable, *args) -> tuple[Any, CallInfo]:
-    """Runs ``fn(*args)`` on a worker set up for ``config``; returns ``(result, CallInfo)``."""
-    configure_worker(config)
+    """Runs ``fn(*args)`` on a worker set up for ``config``; returns ``(result, CallInfo)``.
+
+    An exception of the call comes back as a value (its one-line reason), so the
+    driver reports it once, in one line, and no worker log prints its traceback.
+    """
     state = _PROCESS
-    c0, h0, t0 = state.compile_s, state.cache_hits, time.perf_counter()
-    out = fn(*args)
+    c0, h0 = state.counters()
+    t0 = time.perf_counter()
+    out: Any
+    try:
+        configure_worker(config)
+        out = fn(*args)
+    except Exception as exc:  # noqa: BLE001 - reported by the driver, with the chunk it belongs to
+        out = _Failed(_reason(exc))
+    c1, h1 = state.counters()
     info = CallInfo(
         worker=f"{socket.gethostname()}:{os.getpid()}",
-        compile_s=state.compile_s - c0,
-        cache_hits=state.cache_hits - h0,
+        compile_s=c1 - c0,
+        cache_hits=h1 - h0,
         wall_s=time.perf_counter() - t0,
     )
     return out, info
@@ -199,8 +245,13 @@ def submit_all(
     """Runs ``fn(*args)`` of every ``(key, fn, args)`` on ``client``'s workers; yields ``(key, result, info)``.
 
     Results come in the order they finish, each once. At most ``window`` calls
-    are in flight (default :data:`WINDOW_PER_THREAD` per worker thread), so the
-    driver's memory stays that of a few results.
+    are in flight, so the driver's memory stays that of a few results; by
+    default :data:`WINDOW_PER_THREAD` per worker thread, looked at again every
+    :data:`RESIZE_S` seconds, so workers that join later (a cluster still
+    scaling up) get work too.
+
+    A call whose result was lost with its worker after it finished is run
+    again by Dask and still comes back once.
 
     Raises:
       CallFailed: after every other call is back, when a call raised or
@@ -208,7 +259,7 @@ def submit_all(
         the first such call and the reason.
     """
     distributed = require_dask()
-    window = window or WINDOW_PER_THREAD * worker_threads(client)
+    size = window or WINDOW_PER_THREAD * worker_threads(client)
     todo = iter(calls)
     keys: dict[Any, K] = {}
     failures: list[tuple[K, str]] = []
@@ -220,28 +271,50 @@ def submit_all(
         keys[fut] = key
         return fut
 
-    first = [submit(item) for _, item in zip(range(window), todo)]
+    first = [submit(item) for _, item in zip(range(size), todo)]
     if not first:
         return
     running = distributed.as_completed(first, loop=client.loop)
+    resized = time.monotonic()
 
-    def submit_next() -> None:
-        item = next(todo, None)
-        if item is not None:
+    def top_up() -> None:
+        while len(keys) < size:
+            item = next(todo, None)
+            if item is None:
+                return
             running.add(submit(item))
 
     for fut in running:
-        key = keys.pop(fut)
-        if fut.status == "finished":
-            out, info = fut.result()
-            fut.release()
-            submit_next()
-            yield key, out, info
+        if fut.status in ("pending", "lost"):  # finished, then its worker died with the result: it runs again
+            running.add(fut)
             continue
-        exc = fut.exception() if fut.status == "error" else None
-        failures.append((key, _reason(exc) if exc is not None else f"the call was {fut.status}"))
+        key = keys.pop(fut)
+        reason = None
+        if fut.status == "finished":
+            try:
+                out, info = fut.result()
+            except Exception as exc:  # noqa: BLE001 - e.g. lost while being fetched
+                if fut.status in ("pending", "lost"):
+                    keys[fut] = key
+                    running.add(fut)
+                    continue
+                reason = _reason(exc)
+            else:
+                if isinstance(out, _Failed):
+                    reason = out.reason
+        elif fut.status == "error":
+            error = fut.exception()
+            reason = _reason(error) if error is not None else "the call failed"
+        else:
+            reason = f"the call was {fut.status}"
         fut.release()
-        submit_next()
+        if window is None and time.monotonic() - resized > RESIZE_S:
+            size, resized = WINDOW_PER_THREAD * worker_threads(client), time.monotonic()
+        top_up()
+        if reason is None:
+            yield key, out, info
+        else:
+            failures.append((key, reason))
     if failures:
         key, why = failures[0]
         more = f" ({len(failures) - 1} more failed)" if len(failures) > 1 else ""
@@ -249,10 +322,12 @@ def submit_all(
 
 
 @contextlib.contextmanager
-def local_client(n_workers: int, threads: int = 1) -> Iterator[Any]:
+def local_client(n_workers: int, threads: int = 1, **cluster_kwargs) -> Iterator[Any]:
     """``with local_client(2) as client:`` a client of a new cluster of ``n_workers`` local processes.
 
-    Each worker has ``threads`` threads and no dashboard; the cluster stops with the block.
+    Each worker has ``threads`` threads and no dashboard; the cluster stops with
+    the block. ``cluster_kwargs`` go to ``distributed.LocalCluster`` (e.g.
+    ``env={...}``, the workers' environment variables).
     """
     distributed = require_dask()
     with (
@@ -262,10 +337,29 @@ def local_client(n_workers: int, threads: int = 1) -> Iterator[Any]:
             processes=True,
             # no dashboard, and its HTTP server on a free port (the default 8787 may be taken)
             scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
+            **cluster_kwargs,
         ) as cluster,
         distributed.Client(cluster, set_as_default=False) as client,
     ):
         yield client
+
+
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+
+
+def check_address(address: str) -> str:
+    """``address`` if it reads as a scheduler address (``[tcp://]HOST:PORT``); ClusterError otherwise."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    require_dask()
+    try:
+        scheme, loc = parse_address(address, strict=False)
+        parse_host_port(loc)
+    except ValueError as err:
+        raise ClusterError(f"{address!r} is not a scheduler address tcp://HOST:PORT ({err})") from None
+    if scheme not in SCHEMES:
+        raise ClusterError(f"{address!r}: unknown scheme {scheme!r} (expected one of {', '.join(SCHEMES)})")
+    return address
 
 
 @contextlib.contextmanager
@@ -273,10 +367,11 @@ def connect(address: str, timeout: float | None = None) -> Iterator[Any]:
     """``with connect("tcp://HOST:PORT") as client:`` a client of a running scheduler.
 
     Raises:
-      ClusterError: no scheduler answers at ``address`` within ``timeout`` seconds
-        (default: Dask's ``distributed.comm.timeouts.connect``, 30 s).
+      ClusterError: a malformed address, or no scheduler answers at ``address``
+        within ``timeout`` seconds (default: Dask's ``distributed.comm.timeouts.connect``, 30 s).
     """
     distributed = require_dask()
+    check_address(address)
     try:
         kwargs = {} if timeout is None else {"timeout": timeout}
         client = distributed.Client(address, set_as_default=False, **kwargs)

@@ -31,9 +31,14 @@ def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("jax-cache")
 
 
+# Workers start without the test process's XLA_FLAGS (tests/conftest.py sets them): the float64
+# set-up (one device, no FMA) must come from iapf_jax.cluster.configure_worker itself.
+BARE = {"env": {"XLA_FLAGS": ""}}
+
+
 @pytest.fixture(scope="module")
 def client(cache_dir):
-    with cluster.local_client(2) as c:
+    with cluster.local_client(2, **BARE) as c:
         yield c
 
 
@@ -68,28 +73,38 @@ def test_cluster_rows_equal_in_process_rows_for_any_chunk(client, problem, refer
     assert set(np.unique(reference["status"])) >= {"reached", "trapped"}  # a table with something to differ in
 
 
-def test_fresh_workers_read_the_shared_compilation_cache(problem, reference, cache_dir):
-    # the module's cluster compiled chunk 64 into cache_dir; new workers find it there
-    infos = []
-    with cluster.local_client(2) as fresh:
-        parts = list(
-            sw.iter_chunks(
-                [problem],
-                SPEC,
-                chunk=64,
-                dtype=np.float64,
-                client=fresh,
-                cache_dir=cache_dir,
-                on_call=lambda ch, info: infos.append(info),
-            )
-        )
-    _same_rows(_table(parts), reference)
-    assert len(infos) == 10
-    first = {}
+def _first_calls(infos) -> dict:
+    first: dict = {}
     for info in infos:
         first.setdefault(info.worker, info)
-    assert all(i.cache_hits >= 1 for i in first.values()), first
-    assert all(i.cache_hits == 0 and i.compile_s < 0.5 for i in infos if i not in first.values())
+    return first
+
+
+def test_fresh_workers_read_the_shared_compilation_cache(problem, reference, tmp_path):
+    # two clusters of fresh workers, one after the other, on one cache folder: the first compiles
+    # (and fills it), the second reads every program from it
+    infos: dict[str, list] = {"cold": [], "warm": []}
+    for kind in infos:
+        with cluster.local_client(2, **BARE) as fresh:
+            parts = list(
+                sw.iter_chunks(
+                    [problem],
+                    SPEC,
+                    chunk=64,
+                    dtype=np.float64,
+                    client=fresh,
+                    cache_dir=tmp_path,
+                    on_call=lambda ch, info, kind=kind: infos[kind].append(info),
+                )
+            )
+        _same_rows(_table(parts), reference)
+    cold, warm = _first_calls(infos["cold"]), _first_calls(infos["warm"])
+    assert len(infos["warm"]) == 10 and len(warm) == 2
+    assert all(i.cache_hits >= 1 for i in warm.values()), warm
+    slowest_cold = max(i.compile_s for i in cold.values())
+    assert all(i.compile_s < 0.5 * slowest_cold for i in warm.values()), (cold, warm)
+    later = [i for i in infos["warm"] if i not in warm.values()]
+    assert all(i.cache_hits == 0 and i.compile_s < 0.5 for i in later)  # compiled once per worker
 
 
 def test_a_worker_killed_mid_sweep_has_its_chunks_run_elsewhere(client, problem, reference, cache_dir):
@@ -98,17 +113,21 @@ def test_a_worker_killed_mid_sweep_has_its_chunks_run_elsewhere(client, problem,
 
     def on_call(ch, info):
         seen.append((ch.position, info.worker, time.monotonic()))
-        if not killed:  # at the first result: SIGKILL the worker holding the most chunks
-            busy = client.processing()
+        if not killed:
+            # at the first result: wait until finished results sit on the workers, then SIGKILL
+            # the worker holding the most chunks (finished, waiting for the driver, or running)
+            time.sleep(1.0)
+            held, busy = client.has_what(), client.processing()
             pids = client.run(os.getpid)
-            addr = max(busy, key=lambda a: len(busy[a]))
-            killed.update(pid=pids[addr], held=len(busy[addr]), at=time.monotonic())
+            addr = max(pids, key=lambda a: len(held.get(a, ())) + len(busy.get(a, ())))
+            killed.update(pid=pids[addr], held=len(held.get(addr, ())), busy=len(busy.get(addr, ())))
             os.kill(pids[addr], signal.SIGKILL)
+            killed["at"] = time.monotonic()
 
     parts = list(
         sw.iter_chunks([problem], SPEC, chunk=64, dtype=np.float64, client=client, cache_dir=cache_dir, on_call=on_call)
     )
-    assert killed["held"] >= 1  # it died holding work
+    assert killed["held"] >= 1  # it died holding finished results the driver had not fetched
     positions = sorted(ch.position for ch, _ in parts)
     assert positions == list(range(10))  # every chunk back, none twice
     late = [s for s in seen if s[2] > killed["at"] and s[1].endswith(f":{killed['pid']}")]
@@ -134,7 +153,7 @@ def _cli(out, *extra):
 
 
 def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_saved(
-    client, reference, tmp_path, capsys, monkeypatch
+    client, reference, tmp_path, capfd, monkeypatch
 ):
     real = sw.chunk_rows
 
@@ -147,16 +166,18 @@ def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_sav
     out = tmp_path / "t.parquet"
     address = client.scheduler.address
     assert main(_cli(out, "--scheduler", address)) == 1
-    err = capsys.readouterr().err
+    time.sleep(0.5)  # whatever the workers (children of this process, on its stderr) print
+    err = capfd.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("iapf: error: ")]
     assert len(lines) == 1, err
+    assert "Traceback" not in err and "Compute Failed" not in err, err  # no worker log of it
     assert "chunk 2 (config 'e6', runs 128:192) failed: ValueError: a value slipped past validation" in lines[0]
     assert not out.exists()
     parts = sorted(p.name for p in Path(str(out) + ".parts").glob("chunk-*.parquet"))
     assert parts == [f"chunk-{i:06d}.parquet" for i in range(10) if i != 2]
     monkeypatch.setattr(sw, "chunk_rows", real)  # the cause fixed: --resume runs the one chunk left
     assert main(_cli(out, "--scheduler", address, "--resume")) == 0
-    assert "resuming: 576 of 640 runs already done" in capsys.readouterr().err
+    assert "resuming: 576 of 640 runs already done" in capfd.readouterr().err
     _same_table(out, reference)
 
 
@@ -174,14 +195,15 @@ def test_a_killed_driver_finishes_with_resume(reference, tmp_path, cache_dir):
     env.pop("IAPF_NO_CACHE", None)
     argv = [sys.executable, "-m", "iapf_jax.cli", *_cli(out, "--local-cluster", "2")]
     # its own session: the driver, its nannies and workers die together, as a job killed by Slurm
-    proc = subprocess.Popen(argv, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    log = open(tmp_path / "driver.log", "w")  # a file, not a pipe nobody reads while it runs
+    proc = subprocess.Popen(argv, env=env, start_new_session=True, stderr=log)
     parts = Path(str(out) + ".parts")
     deadline = time.monotonic() + 120
     while len(list(parts.glob("chunk-*.parquet"))) < 3 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    proc.stderr.close()
+    log.close()
     saved = len(list(parts.glob("chunk-*.parquet")))
     assert 3 <= saved < 10 and not out.exists(), saved
     done = subprocess.run([*argv, "--resume"], env=env, capture_output=True, text=True, timeout=300)
@@ -206,3 +228,26 @@ def test_no_scheduler_is_one_line(tmp_path, capsys):
         assert main(_cli(tmp_path / "x.parquet", "--scheduler", "tcp://127.0.0.1:9")) == 2
         err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no Dask scheduler answers at tcp://127.0.0.1:9" in err
+
+
+def test_a_malformed_scheduler_address_is_one_line_at_once(tmp_path, capsys):
+    for address in ("127.0.0.1:notaport", "tcp://", "foo://host:1"):
+        t = time.monotonic()
+        assert main(_cli(tmp_path / "x.parquet", "--scheduler", address)) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and ("is not a scheduler address" in err or "unknown scheme" in err), err
+        assert time.monotonic() - t < 5
+    assert not (tmp_path / "x.parquet.parts").exists()
+
+
+def test_worker_threads_need_a_local_cluster(tmp_path, capsys):
+    assert main(_cli(tmp_path / "x.parquet", "--worker-threads", "2")) == 2
+    assert "--worker-threads goes with --local-cluster" in capsys.readouterr().err
+
+
+def test_a_worker_of_another_version_refuses_the_call(client):
+    calls = [(0, int, ("7",))]
+    with pytest.raises(cluster.CallFailed, match="has iapf-jax .*, the driver 0.0.0: install the same"):
+        list(cluster.submit_all(client, calls, cluster.WorkerConfig(version="0.0.0")))
+    (out,) = list(cluster.submit_all(client, calls, cluster.WorkerConfig()))
+    assert out[1] == 7

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import sweep as sw
 from ..cache import cache_disabled, default_cache_dir
-from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, connect, local_client, require_dask
+from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, check_address, connect, local_client, require_dask
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest, summarize_table
 from ..io.tables import FORMATS, TableError, format_for, read_table
@@ -181,10 +181,14 @@ def main(args) -> int:
         raise UsageError(f"--local-cluster must be >= 1, got {args.local_cluster}")
     if args.worker_threads < 1:
         raise UsageError(f"--worker-threads must be >= 1, got {args.worker_threads}")
+    if args.worker_threads != 1 and args.local_cluster is None:
+        raise UsageError("--worker-threads goes with --local-cluster (a running cluster's workers have their own)")
     on_cluster = args.scheduler is not None or args.local_cluster is not None
     if on_cluster:
         try:
             require_dask()
+            if args.scheduler is not None:
+                check_address(args.scheduler)
         except ClusterError as err:
             raise UsageError(str(err)) from None
     spec = _spec(args)
@@ -219,19 +223,23 @@ def main(args) -> int:
     )
     if args.resume and out.exists() and not store.parts.exists():
         return _already_done(out, store)
+    if not on_cluster:
+        return _stored(args, spec, problems, options, chunk, dtype, store, out, fmt, None)
+    try:
+        with _client(args) as client:  # connected before the parts folder is made
+            return _stored(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
+    except CallFailed as err:
+        saved = f"the other chunks are saved in {store.parts} (--resume runs only what is missing)"
+        print(f"iapf: error: {err}; {saved}", file=sys.stderr)
+        return 1
+    except ClusterError as err:
+        raise UsageError(str(err)) from None
+
+
+def _stored(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, client) -> int:
     store.open(args.resume)
     try:
-        if not on_cluster:
-            return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, None)
-        try:
-            with _client(args) as client:
-                return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
-        except CallFailed as err:
-            saved = f"the other chunks are saved in {store.parts} (--resume runs only what is missing)"
-            print(f"iapf: error: {err}; {saved}", file=sys.stderr)
-            return 1
-        except ClusterError as err:
-            raise UsageError(str(err)) from None
+        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
     finally:
         store.close()
 
