@@ -180,15 +180,26 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
         encode_s[str(size)] = round(statistics.median(enc), 5)
         write_s[str(size)] = round(statistics.median(wr), 5)
     store.close()
-    # the driver's final assembly (parts -> one table, then the summary read back): seconds per row
-    parts = [sw.Chunk(i, 0, 0, chunk) for i in range(50)]
-    store = SweepStore(work / "f.parquet", {"bench": 2})
-    store.open(False)
-    for ch in parts:
-        store.write(ch, cols)
+    # the driver's final assembly, seconds per row: the parts rewritten into one file (and the
+    # summary read back), or (--format dataset) the summary read back and the folder renamed
+    finish_s_per_row = {}
+    for fmt, name in (("parquet", "f.parquet"), ("dataset", "d")):
+        parts = [sw.Chunk(i, 0, 0, 65536) for i in range(8)]
+        big = {k: np.resize(v, 65536) for k, v in cols.items()}
+        store = SweepStore(work / name, {"bench": fmt})
+        store.open(False)
+        for ch in parts:
+            store.write(ch, big)
+        t = time.perf_counter()
+        store.finish(parts, fmt)
+        finish_s_per_row[fmt] = round((time.perf_counter() - t) / (8 * 65536), 12)
+    # beyond 4M reached runs the summary's median is a radix selection (4 more passes over the
+    # parts): both ways of finishing pay it at 10^9 runs, the measured runs above did not
     t = time.perf_counter()
-    store.finish(parts)
-    finish_s_per_row = (time.perf_counter() - t) / (50 * chunk)
+    summarize_table_radix(work / "d")
+    radix = (time.perf_counter() - t) / (8 * 65536)
+    finish_s_per_row = {k: round(v + radix, 12) for k, v in finish_s_per_row.items()}
+    finish_s_per_row["of which radix median"] = round(radix, 12)
     return {
         "runs": runs,
         "chunk": chunk,
@@ -201,12 +212,28 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
         "overhead_s_per_chunk": round(overhead, 4),
         "worker_encode_s_per_part": encode_s,
         "driver_write_s_per_part": write_s,
-        "driver_finish_s_per_row": round(finish_s_per_row, 12),
+        "driver_finish_s_per_row": finish_s_per_row,
         "scheduler_empty_tasks_per_s": round(empty_rate),
     }
 
 
-def projection(costs: dict, runs: float = 1e9, machines: int = 100, cores: int = 16, chunk: int = 65536) -> dict:
+def summarize_table_radix(path: Path) -> dict:
+    """The summary of a dataset folder as a sweep of more than 4M reached runs computes it (radix median)."""
+    import pyarrow.parquet as pq
+
+    from iapf_jax.io.tables import status_codes
+
+    def pieces():
+        for f in sorted(path.glob("*.parquet")):
+            t = pq.read_table(f, columns=["status", "d_trav"])
+            yield status_codes(t.column("status")), t.column("d_trav").to_numpy()
+
+    return sw.summarize_pieces(pieces, in_memory=0)
+
+
+def projection(
+    costs: dict, runs: float = 1e9, machines: int = 100, cores: int = 16, chunk: int = 65536, fmt: str = "parquet"
+) -> dict:
     """A 10^9-run sweep on ``machines`` x ``cores`` one-thread workers, from the measured costs."""
     workers = machines * cores
     per_worker = costs["runs_per_s_per_worker_busy"]
@@ -217,13 +244,14 @@ def projection(costs: dict, runs: float = 1e9, machines: int = 100, cores: int =
     driver = chunks * costs["driver_write_s_per_part"][str(chunk)]
     scheduler = chunks / costs["scheduler_empty_tasks_per_s"]
     # after the last chunk: the driver assembles the table and reads its summary back, alone
-    finish = runs * costs["driver_finish_s_per_row"]
+    finish = runs * costs["driver_finish_s_per_row"][fmt]
     parts = {"compute": compute, "worker overhead": worker_side, "driver writes": driver, "scheduler": scheduler}
     return {
         "runs": runs,
         "machines": machines,
         "cores_each": cores,
         "chunk": chunk,
+        "format": fmt,
         "chunks": chunks,
         "seconds": {**{k: round(v, 1) for k, v in parts.items()}, "final assembly": round(finish, 1)},
         "bound_s": round(max(compute + worker_side, driver, scheduler) + finish, 1),
@@ -236,15 +264,19 @@ def main() -> int:
     ap.add_argument("--sizes", default="100000,1000000", help="runs of the timed sweeps (comma-separated)")
     ap.add_argument("--chunk", type=int, default=4096)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--reuse-sweeps", action="store_true", help="keep part one's rows from --out; rerun the rest")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     work = Path(tempfile.mkdtemp(prefix="iapf-cluster-"))
     machine = f"{cpu_model()}, {os.cpu_count()} cores"
     print(f"CPU: {machine}")
-    rows = part_one(sizes, args.chunk, work)
+    if args.reuse_sweeps:  # only the costs and the projection again; part one's rows from --out
+        rows = json.loads(args.out.read_text())["sweeps"]
+    else:
+        rows = part_one(sizes, args.chunk, work)
     costs = part_two(args.chunk, 100_000, work)
     print(json.dumps(costs))
-    proj = [projection(costs, chunk=c) for c in (4096, 65536)]
+    proj = [projection(costs, chunk=c, fmt=f) for c, f in ((4096, "parquet"), (65536, "parquet"), (65536, "dataset"))]
     for p in proj:
         print(json.dumps(p))
     if args.out:

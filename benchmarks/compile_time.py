@@ -134,7 +134,9 @@ def main() -> int:
     for rep in range(args.repeats):
         for n in (12, 32):
             for variant in VARIANTS:
-                row = run_child(variant, n, throughput=rep == 0 or n == 12)
+                if variant == "vectorized-loop" and n < 32:
+                    continue  # 10x slower at 12 obstacles (measured once: 4 M steps/s), never chosen there
+                row = run_child(variant, n, throughput=rep == 0)
                 raw.setdefault((variant, n), []).append(row)
                 print(json.dumps({"variant": variant, "obstacles": n, **{k: round(v, 3) for k, v in row.items()}}))
     rows = []

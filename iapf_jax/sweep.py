@@ -577,36 +577,61 @@ SUMMARY_IN_MEMORY = 2**22
 _RADIX_BITS = 16
 
 
-def _ordered_bits(x: np.ndarray) -> np.ndarray:
-    """float64 -> uint64 whose integer order is the float order (for a radix selection)."""
-    b = np.ascontiguousarray(x, np.float64).view(np.uint64)
-    return np.where(b >> np.uint64(63), ~b, b | np.uint64(1 << 63))
+_UINT = {32: np.uint32, 64: np.uint64}
+_FLOAT = {32: np.float32, 64: np.float64}
 
 
-def _from_ordered_bits(u: int) -> float:
-    b = (u & ~(1 << 63)) if u >> 63 else (~u & (2**64 - 1))
-    return float(np.array([b], np.uint64).view(np.float64)[0])
+def _ordered_bits(x: np.ndarray, width: int = 64) -> np.ndarray:
+    """float32 (``width`` 32) or float64 -> unsigned ints whose integer order is the float order."""
+    u: Any = _UINT[width]
+    b = np.ascontiguousarray(x, _FLOAT[width]).view(u)
+    top = u(1 << (width - 1))
+    return np.where(b & top, ~b, b | top)
 
 
-def _select(values: Callable[[], Iterator[np.ndarray]], ranks: Sequence[int]) -> list[float]:
-    """The ``ranks``-th smallest (0-based) of every value ``values()`` yields: exact, in 64 / 16 passes."""
+def _from_ordered_bits(v: int, width: int = 64) -> float:
+    top, full = 1 << (width - 1), (1 << width) - 1
+    b = (v & ~top) if v & top else (~v & full)
+    return float(np.array([b], _UINT[width]).view(_FLOAT[width])[0])
+
+
+def _top_digits(x: np.ndarray, width: int) -> np.ndarray:
+    """(K,) histogram of the top :data:`_RADIX_BITS` of the ordered bits of ``x``: a selection's first pass."""
+    u = _ordered_bits(x, width)
+    shift: Any = _UINT[width](width - _RADIX_BITS)
+    return np.bincount((u >> shift).astype(np.intp), minlength=2**_RADIX_BITS)
+
+
+def _select(
+    values: Callable[[], Iterator[np.ndarray]], ranks: Sequence[int], width: int = 64, first: np.ndarray | None = None
+) -> list[float]:
+    """The ``ranks``-th smallest (0-based) of every value ``values()`` yields: exact.
+
+    A radix selection on the ordered bit patterns, 16 bits a pass: ``width`` / 16
+    passes over ``values()`` (float32: 2, float64: 4), one less when ``first``,
+    the histogram of the top digits (:func:`_top_digits`), is given.
+    """
+    u: Any = _UINT[width]
     prefix = dict.fromkeys(ranks, 0)
     rem = {k: k for k in ranks}
-    for level in range(64 // _RADIX_BITS):
-        shift = np.uint64(64 - _RADIX_BITS * (level + 1))
+    for level in range(width // _RADIX_BITS):
+        shift = u(width - _RADIX_BITS * (level + 1))
         hist = {p: np.zeros(2**_RADIX_BITS, np.int64) for p in set(prefix.values())}
-        for x in values():
-            u = _ordered_bits(x)
-            high = u >> (shift + np.uint64(_RADIX_BITS)) if level else np.zeros_like(u)
-            digit = ((u >> shift) & np.uint64(2**_RADIX_BITS - 1)).astype(np.intp)
-            for p, h in hist.items():
-                h += np.bincount(digit[high == np.uint64(p)], minlength=2**_RADIX_BITS)
+        if level == 0 and first is not None:
+            hist[0] = first
+        else:
+            for x in values():
+                b = _ordered_bits(x, width)
+                high = b >> (shift + u(_RADIX_BITS)) if level else np.zeros_like(b)
+                digit = ((b >> shift) & u(2**_RADIX_BITS - 1)).astype(np.intp)
+                for p, h in hist.items():
+                    h += np.bincount(digit[high == u(p)], minlength=2**_RADIX_BITS)
         for k in ranks:
             cum = np.cumsum(hist[prefix[k]])
             d = int(np.searchsorted(cum, rem[k], side="right"))
             rem[k] -= int(cum[d - 1]) if d else 0
             prefix[k] = (prefix[k] << _RADIX_BITS) | d
-    return [_from_ordered_bits(prefix[k]) for k in ranks]
+    return [_from_ordered_bits(prefix[k], width) for k in ranks]
 
 
 def summarize_pieces(
@@ -628,18 +653,29 @@ def summarize_pieces(
     n, mean, m2 = 0, 0.0, 0.0
     lo, hi = math.inf, -math.inf
     kept: list[np.ndarray] | None = []
+    width: int | None = None  # 32 while every reached value is float32 (2 radix passes), else 64
+    first: np.ndarray | None = np.zeros(2**_RADIX_BITS, np.int64)  # the selection's first pass, made in this one
 
     def reached(status, d_trav) -> tuple[np.ndarray, np.ndarray]:
         status = np.asarray(status)
         if status.dtype.kind not in "iu":  # labels -> codes
             status = Status.codes(status)
-        return status, np.asarray(d_trav)[status == Status.REACHED].astype(np.float64)
+        return status, np.asarray(d_trav)[status == Status.REACHED]
 
     for status, d_trav in pieces():
-        codes, d = reached(status, d_trav)
+        codes, raw = reached(status, d_trav)
         counts += np.bincount(codes, minlength=len(Status))[: len(Status)]
-        if not len(d):
+        if not len(raw):
             continue
+        piece_width = 32 if raw.dtype == np.float32 else 64
+        if width is None:
+            width = piece_width
+        elif piece_width != width:
+            width = 64
+            first = None  # mixed precisions: the first pass of a float64 selection is made later
+        if first is not None:
+            first += _top_digits(raw, width)
+        d = raw.astype(np.float64)
         # Chan et al.: the moments of two parts combined
         k, mk = len(d), float(d.mean())
         m2k = float(((d - mk) ** 2).sum())
@@ -663,12 +699,13 @@ def summarize_pieces(
         if kept is not None:
             median = float(np.median(np.concatenate(kept)))
         else:
+            w = width or 64
 
             def values() -> Iterator[np.ndarray]:
                 for status, d_trav in pieces():
                     yield reached(status, d_trav)[1]
 
-            median = float(np.mean(_select(values, sorted({(n - 1) // 2, n // 2}))))
+            median = float(np.mean(_select(values, sorted({(n - 1) // 2, n // 2}), w, first)))
         out["d_trav"] = {"mean": mean, "std": math.sqrt(m2 / n), "min": lo, "median": median, "max": hi}
     return out
 

@@ -245,6 +245,33 @@ def test_killed_sweep_leaves_parts_and_resumes_to_the_same_table(ref, tmp_path, 
     assert not parts.exists()
 
 
+def test_a_dataset_folder_has_the_same_rows_resumes_and_replaces_only_a_dataset(ref, tmp_path, capsys, interrupt_sweep):
+    from iapf_jax.io.tables import DATASET_META, read_table
+
+    out = tmp_path / "study"
+    interrupt_sweep(2)
+    assert main(_sweep_argv(out, "--format", "dataset")) == 130  # killed after 2 of its 6 parts
+    interrupt_sweep()
+    assert not out.exists()
+    capsys.readouterr()
+    assert main(_sweep_argv(out, "--format", "dataset", "--resume")) == 0
+    summary = capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == [DATASET_META] + [f"chunk-{i:06d}.parquet" for i in range(6)]
+    table, meta = read_table(out)
+    assert table.equals(ref[1].replace_schema_metadata(None))  # the rows of the one-file table, in order
+    assert meta["runs"] == 12 and meta["chunk"] == 4
+    assert not Path(str(out) + ".parts").exists()
+    assert main(_sweep_argv(out, "--format", "dataset", "--resume")) == 0  # finished: only the summary
+    assert capsys.readouterr().out == summary
+    assert main(_sweep_argv(out, "--format", "dataset")) == 0  # a dataset is replaced whole
+    assert read_table(out)[0].equals(table)
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    err = _one_line_error(capsys, _sweep_argv(other, "--format", "dataset"))
+    assert "not a results dataset" in err and (other / "notes.txt").exists()
+
+
 def test_csv_table_has_the_same_rows(ref, tmp_path):
     import pandas as pd
 

@@ -15,7 +15,7 @@ from ..cache import cache_disabled, default_cache_dir
 from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, check_address, connect, local_client, require_dask
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest, summarize_table
-from ..io.tables import FORMATS, TableError, format_for, read_table
+from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset, read_table
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
@@ -59,7 +59,13 @@ def add_parser(sub) -> None:
         help="refuse a sweep of more runs than this (default %(default)s)",
     )
     p.add_argument("--out", required=True, metavar="PATH", help="the results table")
-    p.add_argument("--format", choices=list(FORMATS), default=None, help="default: from the suffix of --out")
+    p.add_argument(
+        "--format",
+        choices=[*FORMATS, DATASET],
+        default=None,
+        help="default: from the suffix of --out; dataset: --out is a folder of Parquet parts (for huge sweeps: "
+        "no final rewrite of every row)",
+    )
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from PATH.parts/")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     where = p.add_argument_group("on a Dask cluster (the cluster extra: " + DASK_HINT + ")")
@@ -146,7 +152,7 @@ def _already_done(out: Path, store: SweepStore) -> int:
         table, meta = read_table(out)
     except TableError:
         table, meta = None, None
-    if table is not None and meta is None and not FORMATS[format_for(out).name].metadata:
+    if table is not None and meta is None and not out.is_dir() and not FORMATS[format_for(out).name].metadata:
         raise UsageError(
             f"--resume: {out} is written, and a {format_for(out).name} table keeps no record of the sweep that "
             f"wrote it, so it cannot be checked (no {store.parts} to resume); drop --resume to run it again"
@@ -164,11 +170,17 @@ def _already_done(out: Path, store: SweepStore) -> int:
 def main(args) -> int:
     set_precision(args.precision)
     out = Path(args.out)
-    try:
-        fmt = format_for(out, args.format).name
-    except TableError as err:
-        raise UsageError(f"--out: {err}") from None
-    check_output_path(out, "--out")
+    if args.format == DATASET:
+        fmt = DATASET
+        check_output_path(out, "--out", folder=True)
+        if out.is_dir() and any(out.iterdir()) and not is_dataset(out):
+            raise UsageError(f"--out {out}: a folder that is not a results dataset; name a new or empty one")
+    else:
+        try:
+            fmt = format_for(out, args.format).name
+        except TableError as err:
+            raise UsageError(f"--out: {err}") from None
+        check_output_path(out, "--out")
     if args.chunk < 1:
         raise UsageError(f"--chunk must be >= 1, got {args.chunk}")
     if args.max_steps is not None and not 1 <= args.max_steps <= MAX_STEPS_LIMIT:

@@ -27,7 +27,7 @@ import pyarrow.parquet as pq
 
 from ..sweep import METRICS, Chunk, Columns, summarize_pieces
 from .atomic import atomic_write_bytes, remove_stale_temporaries
-from .tables import columns_to_table, status_codes, write_tables
+from .tables import DATASET, DATASET_META, columns_to_table, status_codes, write_tables
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
 _DIGEST_KEY = b"iapf_manifest_sha256"
@@ -212,18 +212,42 @@ class SweepStore:
                 t = pq.read_table(self.part(ch), columns=["status", "d_trav"])
                 yield status_codes(t.column("status")), t.column("d_trav").to_numpy()
 
+        if fmt == DATASET:
+            summary = summarize_pieces(pieces)
+            self._become_dataset()
+            return summary
         write_tables(tables(), self.out, fmt, metadata=self.manifest)
         summary = summarize_pieces(pieces)
         self.close()
         shutil.rmtree(self.parts)
         return summary
 
+    def _become_dataset(self) -> None:
+        """The parts folder, renamed to ``out``: a folder of Parquet parts in run order and its manifest.
+
+        An older dataset at ``out`` is moved aside first and removed after, so
+        ``out`` is always a whole dataset or briefly absent, never a mixture.
+        """
+        atomic_write_bytes(self.parts / DATASET_META, json.dumps(self.manifest, indent=1).encode())
+        (self.parts / "manifest.json").unlink()
+        (self.parts / "lock").unlink()
+        self.close()
+        old = None
+        if self.out.exists():
+            old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+            os.rename(self.out, old)
+        os.rename(self.parts, self.out)
+        if old is not None:
+            shutil.rmtree(old)
+
 
 def summarize_table(path) -> dict:
-    """The summary of a written Parquet results table, read a row group at a time."""
+    """The summary of a written Parquet results table (or dataset folder), read a row group at a time."""
+    files = sorted(Path(path).glob("*.parquet")) if Path(path).is_dir() else [Path(path)]
 
     def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        for batch in pq.ParquetFile(path).iter_batches(columns=["status", "d_trav"]):
-            yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
+        for f in files:
+            for batch in pq.ParquetFile(f).iter_batches(columns=["status", "d_trav"]):
+                yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
 
     return summarize_pieces(pieces)

@@ -24,6 +24,11 @@ from .atomic import atomic_path
 
 # The Parquet schema-metadata key under which a sweep stores its manifest.
 META_KEY = b"iapf_sweep"
+# A sweep's table as a folder of Parquet parts (``iapf sweep --format dataset``): the parts folder
+# renamed into place, so a table of 10^9 rows is assembled in no time; its manifest is this file
+# (pyarrow's dataset reader skips names that start with "_").
+DATASET = "dataset"
+DATASET_META = "_iapf_sweep.json"
 STATUS_TYPE = pa.dictionary(pa.int8(), pa.string())
 
 
@@ -171,13 +176,34 @@ def write_tables(tables: Iterable[pa.Table], path, fmt: str | None = None, metad
     return rows
 
 
+def is_dataset(path) -> bool:
+    """Whether ``path`` is a results folder written by ``iapf sweep --format dataset``."""
+    return Path(path).is_dir() and (Path(path) / DATASET_META).is_file()
+
+
+def _read_dataset(path: Path) -> tuple[pa.Table, dict | None]:
+    if not is_dataset(path):
+        raise TableError(f"{path}: a folder, and not a results dataset (no {DATASET_META} in it)")
+    try:
+        meta = json.loads((path / DATASET_META).read_text())
+        table = pq.read_table(sorted(str(p) for p in path.glob("*.parquet")))
+    except (OSError, ValueError, pa.ArrowInvalid) as err:
+        raise TableError(f"{path}: not a readable results dataset: {str(err).splitlines()[0]}") from None
+    if not isinstance(meta, dict):
+        raise TableError(f"{path}: malformed {DATASET_META}")
+    return table.replace_schema_metadata(None), meta
+
+
 def read_table(path) -> tuple[pa.Table, dict | None]:
-    """Reads a results table (format by suffix; Parquet if unknown); returns (table, metadata or None).
+    """Reads a results table (format by suffix; Parquet if unknown; a dataset folder of
+    ``iapf sweep --format dataset``); returns (table, metadata or None).
 
     Raises:
       TableError: no such file, unreadable, or malformed metadata.
     """
     path = Path(path)
+    if path.is_dir():
+        return _read_dataset(path)
     if not path.is_file():
         raise TableError(f"{path}: no such results file")
     suffix = path.suffix.lower()
