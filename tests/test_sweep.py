@@ -250,13 +250,13 @@ def test_a_dataset_folder_has_the_same_rows_resumes_and_replaces_only_a_dataset(
 
     out = tmp_path / "study"
     interrupt_sweep(2)
-    assert main(_sweep_argv(out, "--format", "dataset")) == 130  # killed after 2 of its 6 parts
+    assert main(_sweep_argv(out, "--format", "dataset")) == 130  # killed after 2 of its 4 parts
     interrupt_sweep()
     assert not out.exists()
     capsys.readouterr()
     assert main(_sweep_argv(out, "--format", "dataset", "--resume")) == 0
     summary = capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == [DATASET_META] + [f"chunk-{i:06d}.parquet" for i in range(6)]
+    assert sorted(p.name for p in out.iterdir()) == [DATASET_META] + [f"chunk-{i:06d}.parquet" for i in range(4)]
     table, meta = read_table(out)
     assert table.equals(ref[1].replace_schema_metadata(None))  # the rows of the one-file table, in order
     assert meta["runs"] == 12 and meta["chunk"] == 4
@@ -265,6 +265,7 @@ def test_a_dataset_folder_has_the_same_rows_resumes_and_replaces_only_a_dataset(
     assert capsys.readouterr().out == summary
     assert main(_sweep_argv(out, "--format", "dataset")) == 0  # a dataset is replaced whole
     assert read_table(out)[0].equals(table)
+    capsys.readouterr()
     other = tmp_path / "mine"
     other.mkdir()
     (other / "notes.txt").write_text("keep me")
