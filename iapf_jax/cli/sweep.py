@@ -15,7 +15,7 @@ from ..cache import cache_disabled, default_cache_dir
 from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, check_address, connect, local_client, require_dask
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest, summarize_table
-from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset, read_table
+from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset, read_metadata
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
@@ -148,16 +148,16 @@ def summary(s: dict) -> str:
 
 def _already_done(out: Path, store: SweepStore) -> int:
     """``--resume`` of a sweep whose table is written: 0 and its summary if it is this sweep's, else UsageError."""
-    try:
-        table, meta = read_table(out)
+    try:  # the manifest only: a finished table of 10^9 rows is not read to check it
+        meta, readable = read_metadata(out), True
     except TableError:
-        table, meta = None, None
-    if table is not None and meta is None and not out.is_dir() and not FORMATS[format_for(out).name].metadata:
+        meta, readable = None, False
+    if readable and meta is None and not out.is_dir() and not FORMATS[format_for(out).name].metadata:
         raise UsageError(
             f"--resume: {out} is written, and a {format_for(out).name} table keeps no record of the sweep that "
             f"wrote it, so it cannot be checked (no {store.parts} to resume); drop --resume to run it again"
         )
-    if table is None or meta != store.manifest:
+    if not readable or meta != store.manifest:
         raise UsageError(
             f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "
             "drop --resume to overwrite it"

@@ -182,16 +182,57 @@ def is_dataset(path) -> bool:
 
 
 def _read_dataset(path: Path) -> tuple[pa.Table, dict | None]:
+    meta = _read_dataset_meta(path)
+    try:
+        table = pq.read_table(sorted(str(p) for p in path.glob("*.parquet")))
+    except (OSError, pa.ArrowInvalid) as err:
+        raise TableError(f"{path}: not a readable results dataset: {str(err).splitlines()[0]}") from None
+    return table.replace_schema_metadata(None), meta
+
+
+def read_metadata(path) -> dict | None:
+    """The sweep manifest a results table (file or dataset folder) carries, without reading its rows.
+
+    Returns None for a table without one (a CSV file, or a table not written by a sweep).
+
+    Raises:
+      TableError: no such table, unreadable, or malformed metadata.
+    """
+    path = Path(path)
+    if path.is_dir():
+        return _read_dataset_meta(path)
+    if not path.is_file():
+        raise TableError(f"{path}: no such results file")
+    f = next((f for f in FORMATS.values() if path.suffix.lower() in f.suffixes), FORMATS["parquet"])
+    if not f.metadata:
+        return None
+    try:
+        raw = (pq.read_schema(path).metadata or {}).get(META_KEY)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}") from None
+    return None if raw is None else _manifest(raw, path)
+
+
+def _manifest(raw, path) -> dict:
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata") from None
+    if not isinstance(meta, dict):
+        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata")
+    return meta
+
+
+def _read_dataset_meta(path: Path) -> dict:
     if not is_dataset(path):
         raise TableError(f"{path}: a folder, and not a results dataset (no {DATASET_META} in it)")
     try:
         meta = json.loads((path / DATASET_META).read_text())
-        table = pq.read_table(sorted(str(p) for p in path.glob("*.parquet")))
-    except (OSError, ValueError, pa.ArrowInvalid) as err:
-        raise TableError(f"{path}: not a readable results dataset: {str(err).splitlines()[0]}") from None
+    except (OSError, ValueError) as err:
+        raise TableError(f"{path}: unreadable {DATASET_META}: {err}") from None
     if not isinstance(meta, dict):
         raise TableError(f"{path}: malformed {DATASET_META}")
-    return table.replace_schema_metadata(None), meta
+    return meta
 
 
 def read_table(path) -> tuple[pa.Table, dict | None]:
@@ -213,15 +254,7 @@ def read_table(path) -> tuple[pa.Table, dict | None]:
     except (pa.ArrowInvalid, OSError) as err:
         raise TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}") from None
     raw = (table.schema.metadata or {}).get(META_KEY)
-    if raw is None:
-        return table, None
-    try:
-        meta = json.loads(raw)
-    except ValueError:
-        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata") from None
-    if not isinstance(meta, dict):
-        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata")
-    return table, meta
+    return table, None if raw is None else _manifest(raw, path)
 
 
 def column(table: pa.Table, name: str) -> np.ndarray:
