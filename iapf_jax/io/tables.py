@@ -190,6 +190,38 @@ def _read_dataset(path: Path) -> tuple[pa.Table, dict | None]:
     return table.replace_schema_metadata(None), meta
 
 
+def _file_format(path: Path) -> TableFormat:
+    """The format of the results file ``path`` (by suffix; Parquet if unknown); TableError if there is none."""
+    if not path.is_file():
+        raise TableError(f"{path}: no such results file")
+    return next((f for f in FORMATS.values() if path.suffix.lower() in f.suffixes), FORMATS["parquet"])
+
+
+def _unreadable(path: Path, err: Exception) -> TableError:
+    return TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}")
+
+
+def _manifest(raw, path: Path, what: str = f"{META_KEY.decode()} metadata") -> dict:
+    """The sweep manifest in the JSON text ``raw`` (``what`` names where it came from in errors)."""
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        raise TableError(f"{path}: malformed {what}") from None
+    if not isinstance(meta, dict):
+        raise TableError(f"{path}: malformed {what}")
+    return meta
+
+
+def _read_dataset_meta(path: Path) -> dict:
+    if not is_dataset(path):
+        raise TableError(f"{path}: a folder, and not a results dataset (no {DATASET_META} in it)")
+    try:
+        raw = (path / DATASET_META).read_text()
+    except OSError as err:
+        raise TableError(f"{path}: unreadable {DATASET_META}: {err}") from None
+    return _manifest(raw, path, DATASET_META)
+
+
 def read_metadata(path) -> dict | None:
     """The sweep manifest a results table (file or dataset folder) carries, without reading its rows.
 
@@ -201,38 +233,13 @@ def read_metadata(path) -> dict | None:
     path = Path(path)
     if path.is_dir():
         return _read_dataset_meta(path)
-    if not path.is_file():
-        raise TableError(f"{path}: no such results file")
-    f = next((f for f in FORMATS.values() if path.suffix.lower() in f.suffixes), FORMATS["parquet"])
-    if not f.metadata:
+    if not _file_format(path).metadata:
         return None
     try:
         raw = (pq.read_schema(path).metadata or {}).get(META_KEY)
     except (pa.ArrowInvalid, OSError) as err:
-        raise TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}") from None
+        raise _unreadable(path, err) from None
     return None if raw is None else _manifest(raw, path)
-
-
-def _manifest(raw, path) -> dict:
-    try:
-        meta = json.loads(raw)
-    except ValueError:
-        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata") from None
-    if not isinstance(meta, dict):
-        raise TableError(f"{path}: malformed {META_KEY.decode()} metadata")
-    return meta
-
-
-def _read_dataset_meta(path: Path) -> dict:
-    if not is_dataset(path):
-        raise TableError(f"{path}: a folder, and not a results dataset (no {DATASET_META} in it)")
-    try:
-        meta = json.loads((path / DATASET_META).read_text())
-    except (OSError, ValueError) as err:
-        raise TableError(f"{path}: unreadable {DATASET_META}: {err}") from None
-    if not isinstance(meta, dict):
-        raise TableError(f"{path}: malformed {DATASET_META}")
-    return meta
 
 
 def read_table(path) -> tuple[pa.Table, dict | None]:
@@ -245,14 +252,11 @@ def read_table(path) -> tuple[pa.Table, dict | None]:
     path = Path(path)
     if path.is_dir():
         return _read_dataset(path)
-    if not path.is_file():
-        raise TableError(f"{path}: no such results file")
-    suffix = path.suffix.lower()
-    f = next((f for f in FORMATS.values() if suffix in f.suffixes), FORMATS["parquet"])
+    f = _file_format(path)
     try:
         table = f.read(path)
     except (pa.ArrowInvalid, OSError) as err:
-        raise TableError(f"{path}: not a readable results table: {str(err).splitlines()[0]}") from None
+        raise _unreadable(path, err) from None
     raw = (table.schema.metadata or {}).get(META_KEY)
     return table, None if raw is None else _manifest(raw, path)
 
