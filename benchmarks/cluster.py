@@ -37,7 +37,7 @@ from harness import cpu_model  # beside this file; sets JAX up for the in-proces
 from iapf_jax import cluster
 from iapf_jax import sweep as sw
 from iapf_jax.io.config import load_config
-from iapf_jax.io.store import SweepStore
+from iapf_jax.io.store import SweepStore, summarize_table
 
 HERE = Path(__file__).resolve().parent
 E6 = HERE.parent / "configs" / "paper" / "e6.toml"
@@ -196,7 +196,7 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
     # beyond 4M reached runs the summary's median is a radix selection (4 more passes over the
     # parts): both ways of finishing pay it at 10^9 runs, the measured runs above did not
     t = time.perf_counter()
-    summarize_table_radix(work / "d")
+    summarize_table(work / "d", in_memory=0)
     radix = (time.perf_counter() - t) / (8 * 65536)
     finish_s_per_row = {k: round(v + radix, 12) for k, v in finish_s_per_row.items()}
     finish_s_per_row["of which radix median"] = round(radix, 12)
@@ -215,20 +215,6 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
         "driver_finish_s_per_row": finish_s_per_row,
         "scheduler_empty_tasks_per_s": round(empty_rate),
     }
-
-
-def summarize_table_radix(path: Path) -> dict:
-    """The summary of a dataset folder as a sweep of more than 4M reached runs computes it (radix median)."""
-    import pyarrow.parquet as pq
-
-    from iapf_jax.io.tables import status_codes
-
-    def pieces():
-        for f in sorted(path.glob("*.parquet")):
-            t = pq.read_table(f, columns=["status", "d_trav"])
-            yield status_codes(t.column("status")), t.column("d_trav").to_numpy()
-
-    return sw.summarize_pieces(pieces, in_memory=0)
 
 
 def projection(

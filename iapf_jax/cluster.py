@@ -132,6 +132,10 @@ def _set_xla_flag(name: str, value: str) -> None:
     os.environ["XLA_FLAGS"] = " ".join(kept + [f"{name}={value}"])
 
 
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
 def _backend_started() -> bool:
     try:
         from jax._src import xla_bridge  # private: whether XLA_FLAGS can still take effect
@@ -156,7 +160,7 @@ def configure_worker(config: WorkerConfig) -> None:
         before, or float32 work: restart it).
     """
     state = _PROCESS
-    where = f"worker {socket.gethostname()}:{os.getpid()}"
+    where = f"worker {_worker_name()}"
     if config.version != __version__:
         raise ClusterError(f"{where} has iapf-jax {__version__}, the driver {config.version}: install the same")
     with state.lock:
@@ -206,7 +210,7 @@ def remote_call(config: WorkerConfig, fn: Callable, *args) -> tuple[Any, CallInf
         out = _Failed(_reason(exc))
     c1, h1 = state.counters()
     info = CallInfo(
-        worker=f"{socket.gethostname()}:{os.getpid()}",
+        worker=_worker_name(),
         compile_s=c1 - c0,
         cache_hits=h1 - h0,
         wall_s=time.perf_counter() - t0,
@@ -349,9 +353,9 @@ SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 
 def check_address(address: str) -> str:
     """``address`` if it reads as a scheduler address (``[tcp://]HOST:PORT``); ClusterError otherwise."""
+    require_dask()  # before the import below: without Dask, the one-line install, not an ImportError
     from distributed.comm.addressing import parse_address, parse_host_port
 
-    require_dask()
     try:
         scheme, loc = parse_address(address, strict=False)
         parse_host_port(loc)

@@ -642,7 +642,7 @@ def summarize_pieces(
     Args:
       pieces: ``pieces()`` yields ``(status, d_trav)`` pieces of the table; it
         is called again for each pass of an exact median over more than
-        ``in_memory`` reached runs (4 more passes).
+        ``in_memory`` reached runs (1 more pass for float32 D_trav, 3 for float64).
       in_memory: up to this many reached runs the median is taken in memory.
 
     Returns:
@@ -650,7 +650,7 @@ def summarize_pieces(
       to rounding).
     """
     counts = np.zeros(len(Status), np.int64)
-    n, mean, m2 = 0, 0.0, 0.0
+    runs, n, mean, m2 = 0, 0, 0.0, 0.0
     lo, hi = math.inf, -math.inf
     kept: list[np.ndarray] | None = []
     width: int | None = None  # 32 while every reached value is float32 (2 radix passes), else 64
@@ -664,7 +664,8 @@ def summarize_pieces(
 
     for status, d_trav in pieces():
         codes, raw = reached(status, d_trav)
-        counts += np.bincount(codes, minlength=len(Status))[: len(Status)]
+        runs += len(codes)  # every row is a run, whatever its code (as summarize always counted)
+        counts += np.bincount(codes[(codes >= 0) & (codes < len(Status))], minlength=len(Status))
         if not len(raw):
             continue
         piece_width = 32 if raw.dtype == np.float32 else 64
@@ -688,7 +689,6 @@ def summarize_pieces(
             kept.append(d)
             if n > in_memory:
                 kept = None
-    runs = int(counts.sum())
     out: dict = {
         "runs": runs,
         "counts": {s.label: int(counts[s]) for s in Status},

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import sweep as sw
 from ..cache import cache_disabled, default_cache_dir
-from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, check_address, connect, local_client, require_dask
+from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, connect, local_client
 from ..io.config import load_config
 from ..io.store import SweepStore, config_digest, summarize_table
 from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset, read_metadata
@@ -196,13 +196,6 @@ def main(args) -> int:
     if args.worker_threads != 1 and args.local_cluster is None:
         raise UsageError("--worker-threads goes with --local-cluster (a running cluster's workers have their own)")
     on_cluster = args.scheduler is not None or args.local_cluster is not None
-    if on_cluster:
-        try:
-            require_dask()
-            if args.scheduler is not None:
-                check_address(args.scheduler)
-        except ClusterError as err:
-            raise UsageError(str(err)) from None
     spec = _spec(args)
     try:
         sw.check_sweep(spec, len(args.configs), dtype_of(args.precision), args.max_runs)
@@ -295,11 +288,11 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
     bar = Progress(total, done, sys.stderr, not args.no_progress)
     costs = WorkerCosts()
-    # On a cluster the chunks come back as they finish, as Parquet bytes made on the worker, and the
-    # driver writes each as it comes: workers need no shared file system, the parts keep one writer
-    # (its lock, its checks), and the driver's turn per chunk is one file write.
+    # Each chunk comes back as its part's Parquet bytes, made where it ran (on a cluster: on the
+    # worker, as chunks finish), and is written as it comes: workers need no shared file system, the
+    # parts keep one writer (its lock, its checks), and the driver's turn per chunk is one file write.
     cache = None if args.no_cache or cache_disabled() else str(default_cache_dir())
-    for ch, cols in sw.iter_chunks(
+    for ch, part in sw.iter_chunks(
         problems,
         spec,
         options=options,
@@ -310,12 +303,9 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         client=client,
         cache_dir=cache,
         on_call=costs,
-        encode=None if client is None else store.encoder(),
+        encode=store.encoder(),
     ):
-        if client is None:
-            store.write(ch, cols)
-        else:
-            store.write_part(ch, cols)
+        store.write_part(ch, part)
         done += ch.hi - ch.lo
         bar(done)
     bar(done, final=True)

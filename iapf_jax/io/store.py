@@ -25,7 +25,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..sweep import METRICS, Chunk, Columns, summarize_pieces
+from ..sweep import METRICS, SUMMARY_IN_MEMORY, Chunk, Columns, summarize_pieces
 from .atomic import atomic_write_bytes, remove_stale_temporaries
 from .tables import DATASET, DATASET_META, columns_to_table, status_codes, write_tables
 
@@ -193,7 +193,8 @@ class SweepStore:
         self._checked[ch.position] = True
 
     def finish(self, chunks: Sequence[Chunk], fmt: str | None = None) -> dict:
-        """Streams every chunk's part into ``out`` (the manifest as metadata), removes the parts.
+        """Streams every chunk's part into ``out`` (the manifest as metadata), removes the parts;
+        with ``fmt`` ``"dataset"`` the parts folder itself becomes ``out`` (:meth:`_become_dataset`).
 
         Returns:
           the summary of the table (:func:`iapf_jax.sweep.summarize_pieces`,
@@ -207,19 +208,14 @@ class SweepStore:
                     {k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY}
                 )
 
-        def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-            for ch in chunks:
-                t = pq.read_table(self.part(ch), columns=["status", "d_trav"])
-                yield status_codes(t.column("status")), t.column("d_trav").to_numpy()
-
+        if fmt != DATASET:
+            write_tables(tables(), self.out, fmt, metadata=self.manifest)
+        summary = summarize_files([self.part(ch) for ch in chunks])
         if fmt == DATASET:
-            summary = summarize_pieces(pieces)
             self._become_dataset()
-            return summary
-        write_tables(tables(), self.out, fmt, metadata=self.manifest)
-        summary = summarize_pieces(pieces)
-        self.close()
-        shutil.rmtree(self.parts)
+        else:
+            self.close()
+            shutil.rmtree(self.parts)
         return summary
 
     def _become_dataset(self) -> None:
@@ -241,13 +237,18 @@ class SweepStore:
             shutil.rmtree(old)
 
 
-def summarize_table(path) -> dict:
-    """The summary of a written Parquet results table (or dataset folder), read a row group at a time."""
-    files = sorted(Path(path).glob("*.parquet")) if Path(path).is_dir() else [Path(path)]
+def summarize_files(files: Sequence[Path], in_memory: int = SUMMARY_IN_MEMORY) -> dict:
+    """:func:`iapf_jax.sweep.summarize_pieces` of the rows of Parquet ``files``, read a row group at a time."""
 
     def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         for f in files:
             for batch in pq.ParquetFile(f).iter_batches(columns=["status", "d_trav"]):
                 yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
 
-    return summarize_pieces(pieces)
+    return summarize_pieces(pieces, in_memory)
+
+
+def summarize_table(path, in_memory: int = SUMMARY_IN_MEMORY) -> dict:
+    """The summary of a written Parquet results table (or dataset folder), read a row group at a time."""
+    path = Path(path)
+    return summarize_files(sorted(path.glob("*.parquet")) if path.is_dir() else [path], in_memory)
