@@ -105,7 +105,6 @@ class State(NamedTuple):
     x: Array  # ()
     y: Array  # ()
     rep: Array  # () complex F_rep,x + i F_rep,y at (x, y) ((2,) for float16/bfloat16)
-    min_s: Array  # () smallest surface distance at (x, y)
     steps: Array  # () int32
     status: Array  # () int32
     d_trav: Array  # ()
@@ -158,7 +157,7 @@ def _unpack(rep: Array) -> tuple[Array, Array]:
 
 
 def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
-    """(repulsion(x, y) -> (F_rep,x, F_rep,y, min S), forces(x, y, rx, ry) -> (F_x, F_y, v, F_ynew))."""
+    """(repulsion(x, y) -> (F_rep,x, F_rep,y), min_s(x, y) -> min S, forces(x, y, rx, ry) -> (F_x, F_y, v, F_ynew))."""
     method = pot.get_method(options.method)
     if options.force == "eq22" and method.closed_form is None:
         raise ValueError(f"force='eq22' is a closed form of the iapf method; method {options.method!r} has none")
@@ -166,19 +165,23 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
     u_virtual = pot.virtual_fn(params, env, method.goal_fade) if method.escape else None
 
     def repulsion(x, y, virt=None, n_virt=None):
-        """(F_rep,x, F_rep,y, min S of the real obstacles) at (x, y), with the virtual obstacles if given."""
+        """(F_rep,x, F_rep,y) at (x, y), with the virtual obstacles if given."""
         if options.force == "eq22":
             f_rep = method.closed_form(jnp.stack([x, y]), params, env)
-            return f_rep[0], f_rep[1], u(x, y)[1]
-        total = u
-        if u_virtual is not None and virt is not None:
+            return f_rep[0], f_rep[1]
 
-            def total(x, y):
-                value, min_s = u(x, y)
-                return value + u_virtual(x, y, virt, n_virt), min_s
+        def total(x, y):
+            value = u(x, y)[0]
+            if u_virtual is not None and virt is not None:
+                value = value + u_virtual(x, y, virt, n_virt)
+            return value
 
-        (gx, gy), min_s = jax.grad(total, argnums=(0, 1), has_aux=True)(x, y)
-        return -gx, -gy, min_s
+        gx, gy = jax.grad(total, argnums=(0, 1))(x, y)
+        return -gx, -gy
+
+    def min_s(x, y):
+        """The smallest surface distance of the real obstacles at (x, y)."""
+        return u(x, y)[1]
 
     with_aux = method.aux and options.aux
 
@@ -188,7 +191,7 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
         v = rules.aux(fx, fy, rx, ry, params) if with_aux else jnp.zeros_like(fx)
         return fx, fy, v, fy + v  # eq 19
 
-    return repulsion, forces
+    return repulsion, min_s, forces
 
 
 def make_stepper(params: Params, env: Env, options: Options = Options(), rules: Rules = Rules()) -> Stepper:
@@ -197,7 +200,7 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
     Raises (before any trace): ValueError for an unknown method or a force kind
     the method lacks.
     """
-    repulsion, forces = _force_fns(params, env, options, rules)
+    repulsion, min_surface, forces = _force_fns(params, env, options, rules)
     window_dist = options.trap_ratio * options.trap_window * params.c
     method = pot.get_method(options.method)
     n_escape = method.escape
@@ -205,14 +208,13 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
     def init(start: Array) -> State:
         dtype = start.dtype
         virt, n_virt = jnp.zeros((n_escape, 2), dtype), jnp.zeros((), jnp.int32)
-        rx, ry, min_s = repulsion(start[0], start[1], virt, n_virt)
+        rx, ry = repulsion(start[0], start[1], virt, n_virt)
         n_traj = options.max_steps + 1 if options.record else 0
         n_force = options.max_steps if options.record else 0
         return State(
             x=start[0],
             y=start[1],
             rep=_pack(rx, ry),
-            min_s=min_s,
             steps=jnp.zeros((), jnp.int32),
             status=jnp.asarray(Status.RUNNING, jnp.int32),
             d_trav=jnp.zeros((), dtype),
@@ -230,7 +232,7 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         x, y = st.x, st.y
         running = st.status == Status.RUNNING
         fx, fy, v, fynew = forces(x, y, *_unpack(st.rep))
-        clear = st.min_s - env.robot_radius
+        clear = min_surface(x, y) - env.robot_radius
         dgoal = pot.norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
         trapped = check_trap & (pot.norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
@@ -244,13 +246,18 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             n_virt = n_virt + escape.astype(jnp.int32)
         # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf))
         finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew)
-        status = jnp.where(running, stop_status(st.steps, dgoal, clear, trapped, finite, params, options), st.status)
+        # the clearance test reads the running minimum: a run stops at its first point with clear <= 0, so for
+        # a running lane min_clear <= 0 exactly when clear <= 0; reading one value keeps the 12 distances in one
+        # fusion (XLA:CPU writes out an expensive op, here sqrt, that two fusions read)
+        min_clear = jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear)
+        status = stop_status(st.steps, dgoal, min_clear, trapped, finite, params, options)
+        status = jnp.where(running, status, st.status)
         move = status == Status.RUNNING
         hx, hy = rules.heading(fx, fynew)
         length = jnp.minimum(params.c, dgoal) if method.goal_step else params.c
         x_new = jnp.where(move, x + length * hx, x)
         y_new = jnp.where(move, y + length * hy, y)
-        rx, ry, min_s = repulsion(x_new, y_new, virt, n_virt)  # for the next step (see State)
+        rx, ry = repulsion(x_new, y_new, virt, n_virt)  # for the next step (see State)
         steps = st.steps + move.astype(jnp.int32)
         traj, force_trace = st.traj, st.forces
         if options.record:
@@ -260,11 +267,10 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             x=x_new,
             y=y_new,
             rep=_pack(rx, ry),
-            min_s=min_s,
             steps=steps,
             status=status,
             d_trav=st.d_trav + jnp.where(move, pot.norm2(x_new - x, y_new - y), 0.0),
-            min_clear=jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear),
+            min_clear=min_clear,
             # the run ends at the q of the step that decides the status, so E_rg is
             # that step's dgoal: the same arithmetic in a batched and a single run
             e_rg=jnp.where(running, jnp.where(finite, dgoal, jnp.nan), st.e_rg),
@@ -309,10 +315,10 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
       method without an auxiliary force or with ``options.aux`` off.
     """
     q, params, env = as_dtype(q, params, env)
-    repulsion, forces = _force_fns(params, env, options, rules)
-    rx, ry, min_s = repulsion(q[0], q[1])
+    repulsion, min_surface, forces = _force_fns(params, env, options, rules)
+    rx, ry = repulsion(q[0], q[1])
     fx, fy, v, fynew = forces(q[0], q[1], rx, ry)
-    return fx, fy, v, fynew, jnp.stack([rx, ry]), min_s
+    return fx, fy, v, fynew, jnp.stack([rx, ry]), min_surface(q[0], q[1])
 
 
 def check_inputs(start: Array, params: Params, env: Env) -> None:

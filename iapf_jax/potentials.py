@@ -52,6 +52,19 @@ def safe_norm(x: Array, axis: int = -1) -> Array:
     return safe_sqrt(jnp.sum(x * x, axis=axis))
 
 
+@jax.custom_jvp
+def reciprocal(x: Array) -> Array:
+    """1 / x, whose derivative -1/x^2 is formed from the quotient (one division for value and gradient)."""
+    return 1.0 / x
+
+
+@reciprocal.defjvp
+def _reciprocal_jvp(primals, tangents):
+    (x,), (t,) = primals, tangents
+    inv = 1.0 / x
+    return inv, -t * inv * inv
+
+
 def norm2(dx: Array, dy: Array) -> Array:
     """|(dx, dy)|, elementwise (no reduce op); 0 with a zero gradient at the origin.
 
@@ -96,7 +109,7 @@ def iapf_repulsive_terms(s: Array, r_i: Array, eta_i: Array, m: Array | float) -
     U_i = 0.5 eta_i / (S_i (1 + exp(m (S_i - r_i)))), for surface distances ``s``.
     """
     s_safe = jnp.maximum(s, _MIN_DIST)
-    return 0.5 * eta_i * jax.nn.sigmoid(-m * (s_safe - r_i)) / s_safe
+    return 0.5 * eta_i * jax.nn.sigmoid(-m * (s_safe - r_i)) * reciprocal(s_safe)
 
 
 def tapf_repulsive_terms(s: Array, r: Array | float, eta: Array | float) -> Array:

@@ -4,8 +4,8 @@
 step, a fixed trip count); after each segment, lanes whose run has ended hand
 their result back and take the next pending run. A batch then costs about the
 sum of its runs' steps, not ``B x`` the slowest run, and the pool's (lanes,)
-temporaries stay in cache. Once nothing is pending the pool narrows in stages,
-so the last runs do not drain a wide pool of idle lanes.
+temporaries stay in cache. Once nothing is pending and few runs are left, they
+move to a narrower pool, so the last runs do not drain a wide pool of idle lanes.
 """
 
 from __future__ import annotations
@@ -35,7 +35,13 @@ _MAX_LANES = 512
 # lane (the new runs' first force evaluation, the result scatter), so the best
 # segment grows like sqrt(run length); runs are at most max_steps + 1 long.
 _SEGMENT_MIN, _SEGMENT_MAX = 16, 64
-# The narrowest tail stage of the pool (see ``pool``).
+# The tail stage of the pool (see ``pool``) is this many times narrower than the
+# first, and at least 16 lanes wide. Each stage is its own compiled copy of the
+# step (about 1 s of compile time each at E6), and below a few hundred lanes a
+# step costs about the same at any width (a fixed cost per kernel), so one tail
+# stage a quarter as wide keeps most of what more stages bought (measured:
+# docs/performance.md).
+_TAIL_RATIO = 4
 _MIN_STAGE_LANES = 16
 # Status of a lane that holds no run (any code but RUNNING: the step passes it through).
 _IDLE = Status.MAX_STEPS
@@ -56,11 +62,8 @@ def auto_lanes(n_obstacles: int, options: Options) -> int:
 
 
 def stage_widths(w: int) -> tuple[int, ...]:
-    """Pool widths of the successive stages: ``w``, then a quarter each time, down to 16 lanes."""
-    widths = [w]
-    while widths[-1] // 4 >= _MIN_STAGE_LANES:
-        widths.append(widths[-1] // 4)
-    return tuple(widths)
+    """Pool widths of the stages: ``w``, then ``w // 4`` lanes but at least 16 (none for ``w`` <= 16)."""
+    return (w, max(w // _TAIL_RATIO, _MIN_STAGE_LANES)) if w > _MIN_STAGE_LANES else (w,)
 
 
 def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
@@ -128,31 +131,26 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
         return stepper(p, e).finish(st)
 
     def body(pl: _Pool, refill: bool = True) -> _Pool:
-        p, e, _ = lane_inputs(pl.lane)
-        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes, 0))(p, e, pl.state)
+        lane, st, next_run = pl.lane, pl.state, pl.next_run
+        if refill:  # idle lanes take the next pending runs (at the start: every lane)
+            idle = lane >= n
+            new = next_run + jnp.cumsum(idle, dtype=jnp.int32) - 1
+            take = idle & (new < n_valid)
+            lane = jnp.where(take, new, lane)
+            new_st = fresh(lane, take)
+            st = jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
+            next_run = next_run + jnp.sum(take, dtype=jnp.int32)
+        p, e, _ = lane_inputs(lane)
+        st = jax.vmap(run_segment, in_axes=(p_axes, e_axes, 0))(p, e, st)
         done = st.status != Status.RUNNING
         res = jax.vmap(finish, in_axes=(p_axes, e_axes, 0))(p, e, st)
-        dest = jnp.where(done & (pl.lane < n), pl.lane, n)
+        dest = jnp.where(done & (lane < n), lane, n)
         out = Result._make(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pl.out, res))
-        if not refill:  # tail stages: nothing is pending; a finished lane goes idle
-            lane = jnp.where(done, n, pl.lane)
-            return pl._replace(lane=lane, state=st, out=out, iterations=pl.iterations + segment)
-        new = pl.next_run + jnp.cumsum(done, dtype=jnp.int32) - 1
-        take = done & (new < n_valid)
-        lane = jnp.where(done, jnp.where(take, new, n), pl.lane)
-        new_st = fresh(lane, take)
-        st = jax.tree.map(lambda a, f: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
+        # a finished lane goes idle (refilled at the next segment while runs are pending)
         return _Pool(
-            lane=lane,
-            state=st,
-            next_run=pl.next_run + jnp.sum(take, dtype=jnp.int32),
-            out=out,
-            iterations=pl.iterations + segment,
+            lane=jnp.where(done, n, lane), state=st, next_run=next_run, out=out, iterations=pl.iterations + segment
         )
 
-    lane0 = jnp.arange(w, dtype=jnp.int32)
-    live0 = lane0 < n_valid
-    lane0 = jnp.where(live0, lane0, n)
     out0 = Result(
         status=jnp.full((n,), _IDLE, jnp.int32),
         steps=jnp.zeros((n,), jnp.int32),
@@ -161,16 +159,21 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
         min_clearance=jnp.zeros((n,), dtype),
         final=jnp.zeros((n, 2), dtype),
     )
+    # Every lane starts idle, with a placeholder state: the first segment's refill
+    # starts the first runs, so the program holds one copy of ``init``, not two.
+    lane0 = jnp.full((w,), n, jnp.int32)
+    shapes = jax.eval_shape(fresh, lane0, lane0 < 0)
+    state0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
     pl = _Pool(
         lane=lane0,
-        state=fresh(lane0, live0),
-        next_run=jnp.minimum(jnp.asarray(w, jnp.int32), n_valid),
+        state=state0._replace(status=jnp.full((w,), _IDLE, jnp.int32)),
+        next_run=jnp.zeros((), jnp.int32),
         out=out0,
         iterations=jnp.zeros((), jnp.int32),
     )
-    # The tail: once no run is pending and the live lanes fit a pool a quarter as
-    # wide, they are moved to one (stable order). The last stage runs until every
-    # lane is idle.
+    # The tail: once no run is pending and the live lanes fit the next stage's
+    # narrower pool, they are moved to it (stable order). The last stage runs
+    # until every lane is idle.
     widths = stage_widths(w)
     iterations = []
     for k, width in enumerate(widths):
@@ -180,8 +183,7 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
         nxt = widths[k + 1] if k + 1 < len(widths) else 0
 
         def cond(p, nxt=nxt):
-            live = p.lane < n
-            return jnp.any(live) & ((p.next_run < n_valid) | (jnp.sum(live) > nxt))
+            return (p.next_run < n_valid) | (jnp.sum(p.lane < n) > nxt)
 
         stage_body = functools.partial(body, refill=k == 0)  # later stages start when nothing is pending
         pl = jax.lax.while_loop(cond, stage_body, pl._replace(iterations=jnp.zeros((), jnp.int32)))
