@@ -72,6 +72,10 @@ def report(rf: dict | None, rows: list[dict]) -> list[str]:
             f"Best iapf_jax E6 float32 figure above: {best['steps_per_s'] / 1e6:.2f} M steps/s at batch "
             f"{best['batch']:,} = **{best['steps_per_s'] / rf['steps_per_s']:.2f} of the roofline**."
         )
+    lines.append(
+        "This C figure is measured from the benchmark's own process, with JAX idle beside it, which can slow "
+        "it; `benchmarks/ceiling.py` runs each in its own process, interleaved (docs/performance.md)."
+    )
     return lines + ["", "```", rf["output"], "```", ""]
 
 

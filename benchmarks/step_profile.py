@@ -141,7 +141,8 @@ def main() -> int:
         )
     result = {
         "machine": f"{cpu_model()}, {len(devs)} host devices",
-        "workload": f"E6 float32, {b:,} runs of the roofline's batch, chunks of {chunk:,}, {lanes} lanes, segment {segment}",
+        "workload": f"E6 float32, {b:,} runs of the roofline's batch, chunks of {chunk:,}, "
+        f"{lanes} lanes, segment {segment}",
         "useful_steps": steps,
         "executed_lane_steps": executed,
         "untraced_M_steps_per_s": steps / untraced_s / 1e6,

@@ -39,7 +39,7 @@ import utilisation
 
 HERE = harness.HERE
 GROUPS = (("E6", "float32"), ("E6", "float64"), ("E1", "float32"), ("E1", "float64"))
-_FULL = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000]
+_FULL = [1, 10, 64, 100, 1_000, 10_000, 100_000, 1_000_000]
 # mode -> ((env, dtype) -> batches, repeats, budget seconds, min rounds, max_steps(batch))
 SIZES = {
     "full": ({g: _FULL for g in GROUPS}, 5, 60.0, 10, lambda b: 300 if b <= 10_000 else 100),

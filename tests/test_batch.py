@@ -96,10 +96,14 @@ def test_uneven_batches_sharded_and_not(b):
 
 
 def test_default_sharding_splits_large_batches():
-    starts, params, env = _problem(300, jnp.float64, seed=3)
+    """At least 256 runs per device: one pool per device; fewer: one device (faster for small pools)."""
+    n_dev = len(jax.devices())
+    starts, params, env = _problem(256 * n_dev, jnp.float64, seed=3)
     res, stats = stats_jit(starts, params, env, OPTS)
-    assert stats.iterations.shape[0] == len(jax.devices()) and stats.lanes.shape == stats.iterations.shape
+    assert stats.iterations.shape[0] == n_dev and stats.lanes.shape == stats.iterations.shape
     _assert_equal(res, batch_jit(starts, params, env, OPTS, engine="vmap"))
+    _, small = stats_jit(starts[:-1], Params(*(x[:-1] if jnp.ndim(x) else x for x in params)), env, OPTS)
+    assert small.iterations.shape[0] == 1
 
 
 def test_shared_and_per_run_goal():

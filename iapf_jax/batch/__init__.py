@@ -43,9 +43,10 @@ from .pool import auto_segment as auto_segment
 from .pool import batch_axes, pool
 from .shard import sharded_pool
 
-# Below this many runs per device the batch stays on one device (a round
-# number, not tuned).
-_MIN_RUNS_PER_DEVICE = 64
+# Below this many runs per device the batch stays on one device (measured, E6
+# float32, 2 host devices on 2 cores: two devices ran at 0.5x one at 128 runs,
+# 0.5x at 200, 0.7-1.0x at 256 and 1.5x at 512; docs/performance.md).
+_MIN_RUNS_PER_DEVICE = 256
 
 
 class BatchStats(NamedTuple):
@@ -116,7 +117,7 @@ def plan_batch(
       segment: steps between refills (``"pool"`` only); None: from
         ``options.max_steps``, see :func:`auto_segment`.
       devices: devices to split the batch over; None: all of ``jax.devices()``
-        when there are at least 64 runs per device, else one.
+        when there are at least 256 runs per device, else one.
       rules: static :class:`~iapf_jax.planner.Rules`.
       valid: the first ``valid`` rows are real (an int, or a traced () int;
         None: all B); the others are padding and come back with status RUNNING
