@@ -126,3 +126,13 @@ def test_finite_at_singular_points(fn, dtype):
 def test_safe_norm_gradient_at_zero():
     assert np.all(np.asarray(jax.grad(pot.safe_norm)(jnp.zeros(2))) == 0.0)
     np.testing.assert_allclose(jax.grad(pot.safe_norm)(jnp.asarray([3.0, 4.0])), [0.6, 0.8])
+
+
+@pytest.mark.parametrize("x", [1e-6, 0.37, 2.0, -3.5, 1e6])
+def test_reciprocal_value_and_derivatives_are_those_of_1_over_x(x):
+    """The custom JVP (derivative from the quotient) changes how, not what: value, first and second derivative."""
+    x = jnp.float64(x)
+    assert pot.reciprocal(x) == 1.0 / x
+    np.testing.assert_allclose(jax.grad(pot.reciprocal)(x), -1.0 / x**2, rtol=1e-14)
+    np.testing.assert_allclose(jax.grad(jax.grad(pot.reciprocal))(x), 2.0 / x**3, rtol=1e-14)
+    np.testing.assert_allclose(jax.jvp(pot.reciprocal, (x,), (jnp.float64(3.0),))[1], -3.0 / x**2, rtol=1e-14)
