@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import re
 import statistics
 import sys
@@ -33,7 +32,7 @@ from pathlib import Path
 import harness  # noqa: F401  (sets the host devices before JAX starts)
 import jax
 import numpy as np
-from harness import cpu_model, workload
+from harness import cpu_model, workload, write_json
 
 from iapf_jax import Options
 from iapf_jax.batch import _plan_batch_stats, auto_lanes, auto_segment
@@ -171,8 +170,7 @@ def main() -> int:
             + " |"
         )
     if args.out:
-        args.out.write_text(json.dumps(result, indent=1) + "\n")
-        print(f"wrote {args.out}")
+        write_json(args.out, result)
     return 0
 
 

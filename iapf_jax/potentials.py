@@ -108,8 +108,9 @@ def iapf_repulsive_terms(s: Array, r_i: Array, eta_i: Array, m: Array | float) -
 
     U_i = 0.5 eta_i / (S_i (1 + exp(m (S_i - r_i)))), for surface distances ``s``.
     """
-    # a where, not jnp.maximum: max's derivative splits ties (a division and two selects more per obstacle)
-    s_safe = jnp.where(s > _MIN_DIST, s, _MIN_DIST)
+    # a where, not jnp.maximum: max's derivative splits ties (a division and two selects more per obstacle);
+    # written so that a NaN distance stays NaN (and the run ends INVALID)
+    s_safe = jnp.where(s <= _MIN_DIST, _MIN_DIST, s)
     return 0.5 * eta_i * jax.nn.sigmoid(-m * (s_safe - r_i)) * reciprocal(s_safe)
 
 

@@ -62,8 +62,8 @@ def auto_lanes(n_obstacles: int, options: Options) -> int:
 
 
 def stage_widths(w: int) -> tuple[int, ...]:
-    """Pool widths of the stages: ``w``, then ``w // 4`` lanes but at least 16 (none for ``w`` <= 16)."""
-    return (w, max(w // _TAIL_RATIO, _MIN_STAGE_LANES)) if w > _MIN_STAGE_LANES else (w,)
+    """Pool widths of the stages: ``w``, then ``w // 4`` if that is at least 16 lanes."""
+    return (w, w // _TAIL_RATIO) if w // _TAIL_RATIO >= _MIN_STAGE_LANES else (w,)
 
 
 def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
@@ -182,8 +182,16 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
             pl = pl._replace(lane=pl.lane[order], state=jax.tree.map(lambda a, o=order: a[o], pl.state))
         nxt = widths[k + 1] if k + 1 < len(widths) else 0
 
-        def cond(p, nxt=nxt):
-            return (p.next_run < n_valid) | (jnp.sum(p.lane < n) > nxt)
+        def cond(p, nxt=nxt, w=width):
+            # decided on the lanes as the body's refill will leave them (k runs taken by idle lanes), so a
+            # refill that takes the last pending runs and leaves few live lanes moves on to the next stage;
+            # the first iteration always runs while runs are pending (its refill starts them: only the first
+            # stage refills), so a batch that fits the tail stage from the start runs one wide segment first
+            live = jnp.sum(p.lane < n, dtype=jnp.int32)
+            pending = n_valid - p.next_run
+            k = jnp.minimum(w - live, pending)
+            first = (p.iterations == 0) & (pending > 0)
+            return first | ((live + k > 0) & ((pending > k) | (live + k > nxt)))
 
         stage_body = functools.partial(body, refill=k == 0)  # later stages start when nothing is pending
         pl = jax.lax.while_loop(cond, stage_body, pl._replace(iterations=jnp.zeros((), jnp.int32)))
