@@ -22,6 +22,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from machine import cpu_model  # beside this file; no JAX import
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -40,14 +42,6 @@ def child(batch: int, steps: int, repeats: int) -> None:
         jax.block_until_ready(run.run())
         best = min(best, time.perf_counter() - t)
     print(json.dumps({"steps_per_s": useful / best, "useful_steps": useful, "best_s": best}))
-
-
-def cpu_model() -> str:
-    """The CPU's model name (as harness.cpu_model, without importing JAX)."""
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown CPU"
 
 
 def c_ceiling(script: Path, batch: int, steps: int, repeats: int) -> float:

@@ -35,6 +35,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)  # float64 rows; every array below gets an explicit dtype
 
 import peers  # noqa: E402  (beside this file: the script's folder is on sys.path)
+from machine import cpu_model  # noqa: E402,F401  (re-exported: the studies import it from here)
 from iapf_jax import Options, load_config, plan_batch  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 
@@ -87,6 +88,7 @@ def measure(
     rounds: int | None = None,
     budget_s: float = float("inf"),
     enough_s: float = 0.5,
+    calls: int = 1,
 ) -> dict[str, Timing]:
     """Times every runner on its workload: the one timing protocol of the benchmarks.
 
@@ -96,6 +98,9 @@ def measure(
     (interleaved). Past ``repeats`` rounds a runner stops once its timed calls add
     up to ``enough_s`` (the extra rounds are for fast points, whose medians are
     noisier). Every call is ``jax.block_until_ready``-ed inside the timing.
+    ``calls`` > 1: each timed sample is that many back-to-back calls (one
+    ``block_until_ready`` at the end), recorded as seconds per call, for points
+    too short to time one call at a time.
     """
     out: dict[str, Timing] = {}
     for name, r in runners.items():
@@ -110,8 +115,10 @@ def measure(
             if name not in quick or (rep >= repeats and sum(times) > enough_s):
                 continue
             t = time.perf_counter()
+            for _ in range(calls - 1):
+                r.run()
             jax.block_until_ready(r.run())
-            times.append(time.perf_counter() - t)
+            times.append((time.perf_counter() - t) / calls)
     return out
 
 
@@ -220,16 +227,6 @@ def agreement(ref: dict, got: dict) -> tuple[float, float]:
 
 
 # ---------------------------------------------------------------- machine and output
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def loadavg() -> str:

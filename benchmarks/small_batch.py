@@ -3,8 +3,9 @@
 The throughput benchmark's workload (the roofline's batch, ``max_steps`` 300)
 for E6 and E1 in float32 and float64. A small batch runs for a few
 milliseconds, so each timed sample here is as many back-to-back calls as fill
-about 50 ms (the same count for both implementations), the two interleaved,
-median of ``--repeats`` samples; compile time apart (the first call).
+about 50 ms (the same count for both implementations; ``harness.measure``
+with ``calls``), the two interleaved, median of ``--repeats`` samples;
+compile time apart.
 
     python benchmarks/small_batch.py [--repeats 7] [--out benchmarks/small_batch.json]
 """
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -30,20 +30,12 @@ IMPLS = ("iapf_jax", "numba_parallel")
 def point(env_name: str, dtype: str, batch: int, repeats: int) -> dict:
     w = harness.workload(env_name, dtype, batch, 300)
     runners = {k: harness.RUNNERS[k](w) for k in IMPLS}
-    out = {k: r.run() for k, r in runners.items()}  # warm-up
-    useful = {k: int(np.asarray(v["steps"], np.int64).sum()) for k, v in out.items()}
     t = time.perf_counter()
     jax.block_until_ready(runners["iapf_jax"].run())
-    calls = max(1, int(0.05 / max(time.perf_counter() - t, 1e-6)))
-    samples: dict[str, list[float]] = {k: [] for k in IMPLS}
-    for _ in range(repeats):
-        for k, r in runners.items():
-            t = time.perf_counter()
-            for _ in range(calls):
-                res = r.run()
-            jax.block_until_ready(res)
-            samples[k].append((time.perf_counter() - t) / calls)
-    rate = {k: useful[k] / statistics.median(v) for k, v in samples.items()}
+    calls = max(1, int(0.05 / max(time.perf_counter() - t, 1e-6)))  # about 50 ms of calls per sample
+    timings = harness.measure(runners, repeats, calls=calls)
+    useful = {k: int(np.asarray(t.result["steps"], np.int64).sum()) for k, t in timings.items()}
+    rate = {k: useful[k] / t.median_s for k, t in timings.items()}
     return {
         "env": env_name,
         "dtype": dtype,
@@ -51,9 +43,7 @@ def point(env_name: str, dtype: str, batch: int, repeats: int) -> dict:
         "calls_per_sample": calls,
         **{f"{k}_steps_per_s": v for k, v in rate.items()},
         "ratio": rate["iapf_jax"] / rate["numba_parallel"],
-        "iapf_jax_us_per_step_of_the_batch": 1e6
-        * statistics.median(samples["iapf_jax"])
-        / (useful["iapf_jax"] / batch),
+        "iapf_jax_us_per_step_of_the_batch": 1e6 * timings["iapf_jax"].median_s / (useful["iapf_jax"] / batch),
     }
 
 
