@@ -75,6 +75,7 @@ class Timing:
     times: list[float]
     result: Any  # the warm-up call's result (the one to check)
     lower_s: float = 0.0
+    calls: int = 1  # back-to-back calls per timed sample
 
     @property
     def median_s(self) -> float:
@@ -89,6 +90,7 @@ def measure(
     budget_s: float = float("inf"),
     enough_s: float = 0.5,
     calls: int = 1,
+    fill_s: float = 0.0,
 ) -> dict[str, Timing]:
     """Times every runner on its workload: the one timing protocol of the benchmarks.
 
@@ -100,25 +102,29 @@ def measure(
     noisier). Every call is ``jax.block_until_ready``-ed inside the timing.
     ``calls`` > 1: each timed sample is that many back-to-back calls (one
     ``block_until_ready`` at the end), recorded as seconds per call, for points
-    too short to time one call at a time.
+    too short to time one call at a time. ``fill_s`` > 0: each runner's own
+    ``calls`` is raised to as many calls as its warm-up call says fill about
+    ``fill_s`` seconds (1 for anything slower).
     """
     out: dict[str, Timing] = {}
     for name, r in runners.items():
         t = time.perf_counter()
         res = jax.block_until_ready(r.run())
         dt = time.perf_counter() - t
-        out[name] = Timing(r.compile_s, [dt] if dt > budget_s / 2 else [], res, r.lower_s)
+        n = max(calls, min(1000, int(fill_s / max(dt, 1e-6)))) if fill_s > 0 else calls
+        out[name] = Timing(r.compile_s, [dt] if dt > budget_s / 2 else [], res, r.lower_s, n)
     quick = {name for name, t in out.items() if not t.times}
     for rep in range(max(repeats, rounds or repeats)):
         for name, r in runners.items():
             times = out[name].times
             if name not in quick or (rep >= repeats and sum(times) > enough_s):
                 continue
+            n = out[name].calls
             t = time.perf_counter()
-            for _ in range(calls - 1):
+            for _ in range(n - 1):
                 r.run()
             jax.block_until_ready(r.run())
-            times.append((time.perf_counter() - t) / calls)
+            times.append((time.perf_counter() - t) / n)
     return out
 
 

@@ -4,7 +4,8 @@ One step is one force evaluation and move of one run. Every (env, dtype, batch)
 point runs the same batch of runs in every implementation (``harness.RUNNERS``);
 the peers' results (status, step count, final position) are checked against
 iapf_jax's in the same run. Timing: ``harness.measure`` (compile apart, one
-warm-up, interleaved repeats, median).
+warm-up, interleaved repeats, median; a point shorter than 50 ms is timed as
+several back-to-back calls per sample, ``FILL_S``).
 
     python benchmarks/throughput.py --quick --out benchmarks/results-quick.json [--roofline PATH]
 
@@ -52,6 +53,9 @@ SIZES = {
     ),
     "smoke": ({("E6", "float32"): [1, 128], ("E1", "float64"): [16]}, 1, 12.0, 1, lambda b: 50),
 }
+# each timed sample of a short point is as many back-to-back calls as fill this long (its warm-up call
+# says how many), so that a 2 ms call is not timed alone between calls of five other implementations
+FILL_S = 0.05
 
 
 # ---------------------------------------------------------------- throughput against batch size
@@ -67,7 +71,7 @@ def measure_point(env_name, dtype, batch, steps, impls, repeats, budget_s, round
             log(f"  skip {impl}: too slow at batch {batch:,} (a Python loop per run; run only up to 100)")
             continue
         runners[impl] = RUNNERS[impl](w)
-    timings = measure(runners, repeats, rounds=rounds, budget_s=budget_s)
+    timings = measure(runners, repeats, rounds=rounds, budget_s=budget_s, fill_s=FILL_S)
     ref = timings["iapf_jax"].result if "iapf_jax" in timings else None
     rows = []
     for impl, t in timings.items():
@@ -89,6 +93,7 @@ def measure_point(env_name, dtype, batch, steps, impls, repeats, budget_s, round
                 "useful_steps": useful,
                 "median_s": med,
                 "repeats": len(t.times),
+                "calls_per_sample": t.calls,
                 "agree_with_iapf_jax": agree,
                 "max_final_diff": maxdiff,
             }
