@@ -78,19 +78,20 @@ def _resample(points: Array, count: Array, size: int) -> Array:
 
 
 def _greedy(p: Array, env: Env, margin) -> tuple[Array, Array, Array]:
-    """The greedy pass on ``p`` (M, 2): (vertex indices (M,), count, ok)."""
+    """The greedy pass on ``p`` (M, 2): (vertex indices (M,), count, ok).
+
+    From each kept vertex i it jumps to the farthest later point whose segment
+    from i is clear by ``margin`` (``ok`` False, and a jump to the end, when
+    none is). Only the kept vertices' segments are tested: k vertices cost
+    k * M * N segment tests, not the M * M * N of every pair.
+    """
     m = p.shape[0]
-    a = jnp.repeat(p, m, axis=0)
-    b = jnp.tile(p, (m, 1))
-    clear = jnp.min(_clearances(a, b, env), axis=1, initial=jnp.inf).reshape(m, m)
-    later = jnp.arange(m, dtype=jnp.int32)[None, :] > jnp.arange(m, dtype=jnp.int32)[:, None]
-    visible = later & (clear > margin)
     cols = jnp.arange(m, dtype=jnp.int32)
-    reach = jnp.max(jnp.where(visible, cols[None, :], jnp.int32(-1)), axis=1)  # farthest visible point from each
 
     def body(carry):
         i, k, out, ok = carry
-        j = reach[i]
+        clear = jnp.min(_clearances(jnp.broadcast_to(p[i], (m, 2)), p, env), axis=1, initial=jnp.inf)
+        j = jnp.max(jnp.where((cols > i) & (clear > margin), cols, jnp.int32(-1)))
         ok = ok & (j > i)
         j = jnp.where(j > i, j, jnp.int32(m - 1))
         return j, k + 1, out.at[k].set(j), ok
@@ -122,7 +123,8 @@ def shortcut(
     Args:
       points, count: the path (e.g. ``Result.trajectory`` and ``steps + 1``).
       env: the world (its robot radius inflates every disc; masked entries ignored).
-      size: points per pass (static); the cost is ``passes * size**2 * N`` segment tests.
+      size: points per pass (static); a pass that keeps k vertices costs ``k * size * N``
+        segment tests (at most ``size**2 * N``).
       passes: greedy passes (static, >= 1).
       margin: least clearance of a kept segment.
 

@@ -131,6 +131,42 @@ def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
         assert float(many.length[i]) == float(one.length)
 
 
+def _greedy_all_pairs(p, env, margin):
+    """The greedy pass as first written: every pair's clearance, then the jumps (NumPy)."""
+    from iapf_jax.collision import _clearances
+
+    m = len(p)
+    a, b = np.repeat(p, m, axis=0), np.tile(p, (m, 1))
+    clear = np.asarray(_clearances(jnp.asarray(a), jnp.asarray(b), env)).min(axis=1).reshape(m, m)
+    visible = (np.arange(m)[None, :] > np.arange(m)[:, None]) & (clear > margin)
+    reach = np.where(visible, np.arange(m)[None, :], -1).max(axis=1)
+    i, out, ok = 0, [0], True
+    while i < m - 1 and len(out) < m:
+        j = reach[i]
+        ok &= j > i
+        i = j if j > i else m - 1
+        out.append(i)
+    return out, ok
+
+
+def test_shortcut_greedy_tests_only_the_kept_vertices_and_equals_every_pair():
+    from iapf_jax.shortcut import _greedy, _resample
+
+    for w in generate(["clutter_high", "wall_gap", "u_trap"], 2, 11):
+        env = w.env(jnp.float64)
+        r = ia.plan(
+            jnp.asarray(w.start),
+            ia.Params(xi=0.4, eta=2.0, r=4.0, m=6.0, n_aux=3.0),
+            env,
+            ia.Options(method="iapf_plus", max_steps=3000, record=True),
+        )
+        p = _resample(r.trajectory, r.steps + 1, 64)
+        idx, k, ok = _greedy(p, env, DEFAULT_MARGIN)
+        ref, ref_ok = _greedy_all_pairs(np.asarray(p), env, DEFAULT_MARGIN)
+        assert [0] + np.asarray(idx)[1 : int(k)].tolist() == ref and bool(ok) == ref_ok
+        assert len(ref) > 2  # the worlds need corners: a test of more than one jump
+
+
 @pytest.fixture(scope="module")
 def worlds():
     ws = generate(["clutter_mid", "goal_cluster", "points"], 3, 5)  # 9-16 obstacles: one bucket, one compile

@@ -205,6 +205,24 @@ def test_pool_narrows_for_the_tail_and_matches_vmap():
     assert 0.0 < lane_utilisation(res, stats) <= 1.0
 
 
+def test_pool_starts_every_run_when_the_last_ones_fit_the_tail_stage():
+    """70 runs of equal length on 64 lanes: the first 64 end together, 6 are pending and fit the 16-lane tail.
+
+    A stage condition that moved to the tail stage before starting those 6 (only stage 0 refills) left
+    them unstarted; the loop bound ends such a pool instead of spinning, so this compares, never hangs.
+    """
+    b = 70
+    starts = jnp.asarray(np.stack([np.full(b, -50.0), np.linspace(1.0, 9.0, b)], 1))  # far away: MAX_STEPS
+    params = _row(_problem(4, jnp.float64)[1], 0)
+    env = _env(jnp.float64)
+    opts = Options(max_steps=32)
+    one = tuple(jax.devices()[:1])
+    res, stats = stats_jit(starts, params, env, opts, lanes=64, segment=16, devices=one)
+    assert np.asarray(stats.lanes).tolist() == [[64, 16]]
+    assert np.all(np.asarray(res.status) == Status.MAX_STEPS) and np.all(np.asarray(res.steps) == 32)
+    _assert_equal(res, batch_jit(starts, params, env, opts, engine="vmap"))
+
+
 def test_auto_segment_invariants():
     """A power of two in [16, 64], non-decreasing in max_steps (longer runs refill less often)."""
     segs = [auto_segment(m) for m in (1, 2, 10, 100, 300, 1000, 5000, 10**6)]

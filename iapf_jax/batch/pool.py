@@ -175,6 +175,8 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
     # narrower pool, they are moved to it (stable order). The last stage runs
     # until every lane is idle.
     widths = stage_widths(w)
+    per_run = -(-(options.max_steps + 1) // segment) + 1  # segments one run can span (a refill may start it late)
+    bound = (jnp.asarray(n_valid, jnp.float32) + 1.0) * float(per_run * segment)  # steps of pool iterations
     iterations = []
     for k, width in enumerate(widths):
         if k:
@@ -182,16 +184,16 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
             pl = pl._replace(lane=pl.lane[order], state=jax.tree.map(lambda a, o=order: a[o], pl.state))
         nxt = widths[k + 1] if k + 1 < len(widths) else 0
 
-        def cond(p, nxt=nxt, w=width):
-            # decided on the lanes as the body's refill will leave them (k runs taken by idle lanes), so a
-            # refill that takes the last pending runs and leaves few live lanes moves on to the next stage;
-            # the first iteration always runs while runs are pending (its refill starts them: only the first
-            # stage refills), so a batch that fits the tail stage from the start runs one wide segment first
+        def cond(p, nxt=nxt):
+            # stage 0 (the only one that refills) runs until every run has been started and the live lanes
+            # fit the next stage; the last stage until every lane is idle. A run takes at most
+            # ceil((max_steps + 1) / segment) segments and stage 0 starts a run in every segment that has
+            # an idle lane, so a stage never needs more than `bound` segments: the loop is bounded even if
+            # a fault left a run unstartable (its row then keeps the idle status and 0 steps)
             live = jnp.sum(p.lane < n, dtype=jnp.int32)
             pending = n_valid - p.next_run
-            k = jnp.minimum(w - live, pending)
-            first = (p.iterations == 0) & (pending > 0)
-            return first | ((live + k > 0) & ((pending > k) | (live + k > nxt)))
+            more = (pending > 0) | (live > nxt)
+            return more & (p.iterations.astype(jnp.float32) < bound)
 
         stage_body = functools.partial(body, refill=k == 0)  # later stages start when nothing is pending
         pl = jax.lax.while_loop(cond, stage_body, pl._replace(iterations=jnp.zeros((), jnp.int32)))
