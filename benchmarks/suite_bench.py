@@ -53,7 +53,7 @@ from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa
 from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
-from iapf_jax.portfolio import PortfolioOptions, default_gains, plan_portfolio  # noqa: E402
+from iapf_jax.portfolio import PortfolioOptions, default_gains, default_mirror, plan_portfolio  # noqa: E402
 from iapf_jax.shortest import require_geometry  # noqa: E402
 from iapf_jax.types import pad_env, stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
@@ -142,7 +142,9 @@ def run_apf(worlds, method: str, params: Params, max_steps: int, repeats: int) -
     )
 
 
-def run_portfolio(worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int) -> Outcome:
+def run_portfolio(
+    worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int, mirror=None
+) -> Outcome:
     """plan_portfolio over every world (I-APF+): the whole pipeline timed (batch, records, shortcuts, host glue)."""
     dt = jnp.float64
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
@@ -151,12 +153,12 @@ def run_portfolio(worlds, gains: Params, settings: PortfolioOptions, max_steps: 
     opts = Options(method="iapf_plus", max_steps=max_steps)
     jax.clear_caches()
     t = time.perf_counter()
-    res = plan_portfolio(starts, env, gains, opts, settings)
+    res = plan_portfolio(starts, env, gains, opts, settings, mirror=mirror)
     first = time.perf_counter() - t
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
-        res = plan_portfolio(starts, env, gains, opts, settings)
+        res = plan_portfolio(starts, env, gains, opts, settings, mirror=mirror)
         times.append(time.perf_counter() - t)
     run_s = float(np.median(times))
     paths, clear = [], []
@@ -334,7 +336,9 @@ def main(argv=None) -> int:
     if MODES[args.mode]["portfolio"] or args.any_map:
         one = Params(*(jnp.asarray([v]) for v in e6))
         outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), steps, repeats)
-        outcomes["best"] = run_portfolio(worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats)
+        outcomes["best"] = run_portfolio(
+            worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats, default_mirror()
+        )
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))
         log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")

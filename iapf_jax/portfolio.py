@@ -26,24 +26,30 @@ from .planner import make_stepper
 from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
 from .types import Array, Env, Options, Params, Status, as_dtype
 
-# The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol).
+# The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
+# mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
 # Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 36 candidates),
 # never the evaluation suite (seed 2026): the first four greedy picks (a fifth and sixth moved the
 # training median by less than 0.001; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.4, 2.0, 4.0, 6.0, 3.0, 1.0, 0.01, 0.01],
-        [0.1, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01],
-        [0.4, 2.0, 4.0, 1.0, 10.0, 1.0, 0.02, 0.01],
-        [0.4, 2.0, 4.0, 1.0, 1.0, 1.0, 0.01, 0.01],
+        [0.4, 2.0, 4.0, 6.0, 3.0, 1.0, 0.01, 0.01, 0.0],
+        [0.1, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01, 0.0],
+        [0.4, 2.0, 4.0, 1.0, 10.0, 1.0, 0.02, 0.01, 0.0],
+        [0.4, 2.0, 4.0, 1.0, 1.0, 1.0, 0.01, 0.01, 0.0],
     ]
 )
 
 
 def default_gains(dtype=None) -> Params:
-    """:data:`DEFAULT_PORTFOLIO` as a :class:`Params` of (K,) arrays."""
+    """The gains of :data:`DEFAULT_PORTFOLIO` as a :class:`Params` of (K,) arrays."""
     dtype = dtype or jnp.zeros(()).dtype
-    return Params(*(jnp.asarray(col, dtype) for col in DEFAULT_PORTFOLIO.T))
+    return Params(*(jnp.asarray(col, dtype) for col in DEFAULT_PORTFOLIO[:, : len(Params._fields)].T))
+
+
+def default_mirror() -> np.ndarray:
+    """(K,) bool: which sets of :data:`DEFAULT_PORTFOLIO` run in the mirrored world."""
+    return DEFAULT_PORTFOLIO[:, len(Params._fields)] != 0
 
 
 class PortfolioResult(NamedTuple):
@@ -118,18 +124,46 @@ def _gain_sets(gains: Params, dtype) -> Params:
     return Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
 
 
-def _run_all(starts, env, gains: Params, options: Options, tol):
+def _mirror_flags(gains, mirror) -> np.ndarray:
+    if mirror is None:
+        k = len(DEFAULT_PORTFOLIO) if gains is None else jnp.shape(_gain_sets(gains, jnp.float32).xi)[0]
+        return default_mirror() if gains is None else np.zeros(k, bool)
+    return np.asarray(mirror, bool).reshape(-1)
+
+
+def _mirrored(env: Env, sy, flip) -> Env:
+    """``env`` (per run, leading axis R) with the runs ``flip`` (R,) reflected about y = ``sy`` (R,)."""
+
+    def reflect(y, axes):
+        f = flip.reshape((-1,) + (1,) * axes)
+        return jnp.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y)
+
+    obstacles = env.obstacles.at[..., 1].set(reflect(env.obstacles[..., 1], 1))
+    return env._replace(goal=env.goal.at[:, 1].set(reflect(env.goal[:, 1], 0)), obstacles=obstacles)
+
+
+def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, tol):
     """plan_batch of every world (W) with every gain set (K, from :func:`_gain_sets`), world-major.
 
-    Returns (result, starts, params) of the W K runs.
+    Returns (result, starts, params, env, mirrored) of the W K runs: ``env`` is
+    the runs' own (per run when a set is mirrored), ``mirrored`` (W K,) bool.
     """
     w, k, dtype = starts.shape[0], jnp.shape(gains.xi)[0], starts.dtype
     runs_start = jnp.repeat(starts, k, axis=0)
     runs_params = Params(*(jnp.tile(x, w) for x in gains))
     if tol is not None:
         runs_params = runs_params._replace(tol=jnp.repeat(jnp.broadcast_to(jnp.asarray(tol, dtype), (w,)), k))
-    res = plan_batch(runs_start, runs_params, _repeat_env(env, w, k), dataclasses.replace(options, record=False))
-    return res, runs_start, runs_params
+    runs_env = _repeat_env(env, w, k)
+    flip = np.tile(mirror, w)
+    if flip.any():  # every field per run, then the mirrored runs' worlds reflected
+        full = {"goal": 2, "obstacles": 3, "obstacle_radius": 2, "robot_radius": 1, "obstacle_mask": 2}
+        runs_env = Env._make(
+            None if x is None else (x if jnp.ndim(x) == full[f] else jnp.broadcast_to(x, (w * k,) + jnp.shape(x)))
+            for f, x in zip(Env._fields, runs_env)
+        )
+        runs_env = _mirrored(runs_env, runs_start[:, 1], jnp.asarray(flip))
+    res = plan_batch(runs_start, runs_params, runs_env, dataclasses.replace(options, record=False))
+    return res, runs_start, runs_params, runs_env, flip
 
 
 def plan_portfolio(
@@ -139,8 +173,16 @@ def plan_portfolio(
     options: Options = Options(method="iapf_plus"),
     settings: PortfolioOptions = PortfolioOptions(),
     tol=None,
+    mirror=None,
 ) -> PortfolioResult:
     """Plans each world with every gain set of ``gains`` and keeps the shortest collision-free path.
+
+    A mirrored set runs in the world reflected about the horizontal line
+    through its start (y -> 2 y_start - y: obstacles and goal), and its path is
+    reflected back. The auxiliary force v (eq 18) always turns the robot the
+    same way in the world's frame (towards -y at an obstacle ahead), so a
+    mirrored set goes round obstacles and along walls the other way: another
+    homotopy class for the same gains.
 
     Args:
       starts: (2,) one start, or (W, 2) one per world.
@@ -150,6 +192,8 @@ def plan_portfolio(
       options: the runs' options (I-APF+ by default; ``record`` is ignored).
       settings: :class:`PortfolioOptions`.
       tol: (W,) goal tolerance per world, overriding ``gains.tol`` (None: the gains').
+      mirror: (K,) bool, which sets run mirrored; None: :func:`default_mirror`
+        with the default gains, no set mirrored with given ``gains``.
 
     Returns:
       a :class:`PortfolioResult` (W = 1 for a single start).
@@ -158,11 +202,14 @@ def plan_portfolio(
     starts = starts[None] if starts.ndim == 1 else starts
     w = starts.shape[0]
     dtype = starts.dtype
+    mirror = _mirror_flags(gains, mirror)
     gains = _gain_sets(default_gains(dtype) if gains is None else gains, dtype)
+    if mirror.shape != (jnp.shape(gains.xi)[0],):
+        raise ValueError(f"mirror: one flag per gain set ({jnp.shape(gains.xi)[0]}), got shape {mirror.shape}")
     tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
     groups = _buckets(env, w)
     if len(groups) == 1:
-        return _plan_portfolio(starts, env, gains, options, settings, tol)
+        return _plan_portfolio(starts, env, gains, mirror, options, settings, tol)
     # worlds of very different obstacle counts: each bucket padded to its own size (a padded obstacle
     # costs as much as a real one, and up to 32 the obstacle loop is unrolled, several times faster)
     parts = []
@@ -174,7 +221,12 @@ def plan_portfolio(
             obstacle_mask=sub.obstacle_mask[:, :n],
         )
         parts.append(
-            (rows, _plan_portfolio(starts[rows], sub, gains, options, settings, None if tol is None else tol[rows]))
+            (
+                rows,
+                _plan_portfolio(
+                    starts[rows], sub, gains, mirror, options, settings, None if tol is None else tol[rows]
+                ),
+            )
         )
     out = {
         f: np.zeros((w,) + getattr(parts[0][1], f).shape[1:], getattr(parts[0][1], f).dtype)
@@ -203,12 +255,12 @@ def _buckets(env: Env, w: int) -> list[tuple[np.ndarray, int]]:
     return [(np.flatnonzero(size == s), int(s)) for s in np.unique(size)]
 
 
-def _plan_portfolio(starts, env, gains, options, settings, tol) -> PortfolioResult:
+def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> PortfolioResult:
     """plan_portfolio of one bucket of worlds."""
     w, k = starts.shape[0], jnp.shape(gains.xi)[0]
 
     # 1. every world with every gain set, one batch (world-major: run w * k + j)
-    res, runs_start, runs_params = _run_all(starts, env, gains, options, tol)
+    res, runs_start, runs_params, runs_env, flip = _run_all(starts, env, gains, mirror, options, tol)
     status = np.asarray(res.status).reshape(w, k)
     steps = np.asarray(res.steps).reshape(w, k)
     d_trav = np.asarray(res.d_trav).reshape(w, k)
@@ -220,7 +272,8 @@ def _plan_portfolio(starts, env, gains, options, settings, tol) -> PortfolioResu
     rows = (np.arange(w)[:, None] * k + order).reshape(-1)
     worlds = np.repeat(np.arange(w), top)
     flat = (reached.reshape(-1), steps.reshape(-1))
-    pts, cnt, length = _candidates(runs_start, runs_params, env, w, rows, worlds, *flat, options, settings)
+    runs = (runs_start, runs_params, runs_env, flip)
+    pts, cnt, length = _candidates(runs, env, w, rows, worlds, *flat, options, settings)
     length = length.reshape(w, top)
     n, size = rows.shape[0], settings.size
 
@@ -282,14 +335,20 @@ def _chunks(sel: np.ndarray):
         yield part, np.concatenate([part, np.repeat(part[-1:], _lanes(len(part)) - len(part))])
 
 
-def _candidates(runs_start, runs_params, env, w, rows, worlds, reached, steps, options, settings):
+def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     """(points (n, size, 2), count (n,), length (n,); inf where not a collision-free reached path) of runs ``rows``.
+
+    ``runs``: (starts, params, env, mirrored) of every run, from :func:`_run_all`;
+    ``env`` the worlds' own (W). A mirrored run is recorded in its mirrored
+    world, its path reflected back, and that path checked again in the world.
 
     The runs are recorded grouped by their step count (each group's loop as
     long as its longest run, rounded up to a power of two), then shortcut in
     fixed-size chunks; the two are compiled apart, so the shortcut compiles
     once per obstacle count whatever the run lengths.
     """
+    runs_start, runs_params, runs_env, flip = runs
+    n_runs = runs_start.shape[0]
     n, size = len(rows), settings.size
     dtype = np.dtype(runs_start.dtype)
     pts = np.zeros((n, size, 2), dtype)
@@ -308,13 +367,22 @@ def _candidates(runs_start, runs_params, env, w, rows, worlds, reached, steps, o
         for part, pad in _chunks(live[loop == max_steps]):
             r = rows[pad]
             out = _record(
-                runs_start[r], Params(*(x[r] for x in runs_params)), _take_env(env, w, worlds[pad]), rec, size
+                runs_start[r], Params(*(x[r] for x in runs_params)), _take_env(runs_env, n_runs, r), rec, size
             )
             got = [np.asarray(x)[: len(part)] for x in out]
             sampled[part], n_steps[part], d_trav[part], ok[part] = got
+    back = np.flatnonzero(flip[rows] & ok)  # mirrored runs: their paths reflected back into the world
+    if len(back):
+        sy = np.asarray(runs_start)[rows[back], 1]
+        sampled[back, :, 1] = 2 * sy[:, None] - sampled[back, :, 1]
     # a run's own path, when it has at most `size` points, is kept whole: its resampled points are all of
     # its vertices with points spread between them, so the polyline is all `size` of them
     fits = n_steps + 1 <= size
+    # a reflected path that is kept whole is checked again in the world (the reflections round)
+    again = back[fits[back]]
+    for part, pad in _chunks(again):
+        clear = _clearance_many(jnp.asarray(sampled[pad]), _take_env(env, w, worlds[pad]))
+        ok[part] &= np.asarray(clear)[: len(part)] > 0
     if not settings.shortcut:
         return sampled, np.full(n, size, np.int32), np.where(ok & fits, d_trav, np.inf)
     for part, pad in _chunks(np.flatnonzero(ok)):
@@ -335,6 +403,7 @@ def score_gains(
     options: Options = Options(method="iapf_plus"),
     settings: PortfolioOptions = PortfolioOptions(),
     tol=None,
+    mirror=None,
 ) -> np.ndarray:
     """(W, K) polyline length of every world with every gain set (shortcut as in :func:`plan_portfolio`).
 
@@ -342,23 +411,13 @@ def score_gains(
     it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
     """
     starts = jnp.asarray(starts)
+    mirror = _mirror_flags(gains, mirror)
     gains = _gain_sets(gains, starts.dtype)
     w, k = starts.shape[0], jnp.shape(gains.xi)[0]
-    res, runs_start, runs_params = _run_all(starts, env, gains, options, tol)
+    res, *runs = _run_all(starts, env, gains, mirror, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
     rows = np.arange(w * k)
-    _, _, length = _candidates(
-        runs_start,
-        runs_params,
-        env,
-        w,
-        rows,
-        rows // k,
-        reached,
-        np.asarray(res.steps),
-        options,
-        settings,
-    )
+    _, _, length = _candidates(tuple(runs), env, w, rows, rows // k, reached, np.asarray(res.steps), options, settings)
     return length.reshape(w, k)
 
 
@@ -375,6 +434,12 @@ def _record(starts, params, env, options: Options, size: int):
         return _resample(r.trajectory, count, size), r.steps, r.d_trav, ok
 
     return jax.vmap(one, in_axes=(0, p_axes, e_axes))(starts, params, env)
+
+
+@jax.jit
+def _clearance_many(paths, env):
+    """path_clearance of each (size, 2) path, all its points vertices."""
+    return jax.vmap(lambda p, e: path_clearance(p, p.shape[0], e), in_axes=(0, env_axes(env)))(paths, env)
 
 
 @functools.partial(jax.jit, static_argnames=("settings",))

@@ -197,6 +197,26 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
         assert res.length[i] <= res.d_trav[i]
 
 
+def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
+    # coordinates on a 1/64 grid: the reflection y -> 2 y_start - y is exact, so the runs are the same runs
+    w = generate_world("wall_gap", 5, 0)
+    q = lambda a: np.round(np.asarray(a) * 64) / 64  # noqa: E731
+    start, goal, obs = q(w.start), q(w.goal), q(w.obstacles)
+    flip = lambda a: np.stack([a[..., 0], 2 * start[1] - a[..., 1]], -1)  # noqa: E731
+    env = ia.make_env(goal, obs, dtype=jnp.float64)
+    env_r = ia.make_env(flip(goal), np.concatenate([flip(obs[:, :2]), obs[:, 2:]], 1), dtype=jnp.float64)
+    gains = ia.Params(*(jnp.asarray([x], jnp.float64) for x in (0.4, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01)))
+    st = jnp.asarray(start)
+    mirrored = plan_portfolio(st, env, gains, mirror=[True])
+    plain = plan_portfolio(st, env_r, gains, mirror=[False])
+    assert mirrored.status[0] == plain.status[0] == ia.Status.REACHED
+    assert mirrored.n_points[0] == plain.n_points[0] and mirrored.length[0] == plain.length[0]
+    np.testing.assert_array_equal(mirrored.points[0], flip(plain.points[0]))
+    assert mirrored.d_trav[0] == plain.d_trav[0]
+    with pytest.raises(ValueError, match="one flag per gain set"):
+        plan_portfolio(st, env, gains, mirror=[True, False])
+
+
 def test_portfolio_buckets_worlds_by_obstacle_count():
     envs = [ia.make_env([10.0, 5.0], np.full((n, 3), [5.0, 5.0, 0.1]), dtype=jnp.float64) for n in (3, 20, 9, 40)]
     groups = _buckets(ia.stack_envs(envs), 4)

@@ -18,7 +18,7 @@ from .. import plotting
 from ..collision import polyline_length
 from ..io.config import load_config
 from ..planner import plan, plan_path
-from ..portfolio import PortfolioOptions, default_gains, plan_portfolio
+from ..portfolio import PortfolioOptions, default_gains, default_mirror, plan_portfolio
 from ..types import GAINS, Options, Status, pad_env, stack_envs
 from .common import (
     add_cache,
@@ -121,8 +121,8 @@ def _run_best(args, problems):
     starts = jnp.stack([jnp.asarray(p.start, dtype) for p in problems])
     tol = jnp.stack([jnp.asarray(p.params.tol, dtype) for p in problems])
     opts = Options(method="iapf_plus", max_steps=max(p.max_steps for p in problems))
-    gains = default_gains(dtype)
-    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol)
+    gains, mirror = default_gains(dtype), default_mirror()
+    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol, mirror=mirror)
     rows, paths = [], []
     for i, (path, prob) in enumerate(zip(args.configs, problems)):
         poly = np.asarray(res.points[i][: int(res.n_points[i])])
@@ -141,6 +141,7 @@ def _run_best(args, problems):
             "d_trav": finite_or_none(res.d_trav[i]),
             "length": finite_or_none(res.length[i]),
             "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in (*GAINS, "c")} if won >= 0 else None,
+            "mirrored": bool(mirror[won]) if won >= 0 else None,
             "final": [float(final[0]), float(final[1])],
         }
         if args.path:
