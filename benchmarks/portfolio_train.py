@@ -2,9 +2,10 @@
 
     python benchmarks/portfolio_train.py [--quick] --out benchmarks/portfolio_train.json
 
-Every candidate gain set (a grid over xi, m, n_aux and c; eta = 2 and r = 4
-as in the paper) plans every world of a training suite (seed 7, all families,
-with I-APF+ and shortcutting: ``iapf_jax.portfolio.score_gains``), giving a
+Every candidate gain set (a grid over xi, m, n_aux, c and the radius of
+influence r (the paper's 4, and 1.5), each also mirrored; eta = 2 as in the
+paper) plans every world of a training suite (seed 7, all families, with
+I-APF+ and shortcutting: ``iapf_jax.portfolio.score_gains``), giving a
 worlds x candidates matrix of path length / shortest path (inf: no
 collision-free path). A greedy pass then builds the portfolio: each time it
 adds the candidate that most lowers the sum over worlds of the best ratio so
@@ -40,9 +41,11 @@ GRID = {
     "xi": [0.1, 0.21, 0.4],
     "m": [1.0, 6.0],
     "n_aux": [1.0, 3.0, 10.0],
-    "c": [0.01, 0.02],
+    "c": [0.01, 0.02, 0.05],
+    "r": [4.0, 1.5],
+    "mirror": [0.0, 1.0],
 }
-FIXED = {"eta": 2.0, "r": 4.0, "n_adapt": 1.0, "tol": 0.01}
+FIXED = {"eta": 2.0, "n_adapt": 1.0, "tol": 0.01}
 
 
 def candidates() -> list[dict]:
@@ -86,10 +89,13 @@ def main(argv=None) -> int:
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
     gains = Params(**{f: jnp.asarray([c[f] for c in cands], dt) for f in Params._fields})
+    mirror = np.array([c["mirror"] != 0 for c in cands])
     t = time.perf_counter()
-    length = score_gains(starts, env, gains, Options(method="iapf_plus", max_steps=5000), PortfolioOptions())
+    opts = Options(method="iapf_plus", max_steps=5000)
+    length = score_gains(starts, env, gains, opts, PortfolioOptions(), mirror=mirror)
     log(f"scored in {time.perf_counter() - t:.0f} s")
     ratio = length / index["shortest_lower"][:, None]
+    np.save(suite / "ratios.npy", ratio)  # worlds x candidates, for choosing again without scoring again
     chosen = greedy(ratio, args.k, args.penalty)
     rows = []
     best = np.full(len(worlds), np.inf)
@@ -106,11 +112,12 @@ def main(argv=None) -> int:
             }
         )
         log(
-            f"+ xi={cands[j]['xi']} m={cands[j]['m']} n_aux={cands[j]['n_aux']} c={cands[j]['c']}: alone "
+            f"+ xi={cands[j]['xi']} m={cands[j]['m']} n_aux={cands[j]['n_aux']} c={cands[j]['c']} r={cands[j]['r']} "
+            f"mirror={cands[j]['mirror']:.0f}: alone "
             f"{rows[-1]['alone_success']:.1%}; portfolio of {len(rows)}: success {ok.mean():.1%}, "
             f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}"
         )
-    fields = Params._fields
+    fields = (*Params._fields, "mirror")
     literal = ",\n".join(f"        [{', '.join(repr(float(cands[j][f])) for f in fields)}]" for j in chosen)
     print(f"DEFAULT_PORTFOLIO = np.array(\n    [\n{literal},\n    ]\n)")
     write_json(
