@@ -2,9 +2,9 @@
 
     python benchmarks/portfolio_train.py [--quick] --out benchmarks/portfolio_train.json
 
-Every candidate gain set (a grid over xi, m, n_aux, c and the radius of
-influence r (the paper's 4, and 1.5), each also mirrored; eta = 2 as in the
-paper) plans every world of a training suite (seed 7, all families, with
+Every candidate gain set (a grid over xi, m, n_aux, c, the radius of
+influence r (the paper's 4, 1.5 and 0.6) and eta (the paper's 2, and 0.1 for
+narrow passages), each also mirrored) plans every world of a training suite (seed 7, all families, with
 I-APF+ and shortcutting: ``iapf_jax.portfolio.score_gains``), giving a
 worlds x candidates matrix of path length / shortest path (inf: no
 collision-free path). A greedy pass then builds the portfolio: each time it
@@ -38,14 +38,15 @@ from iapf_jax.types import stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
 
 GRID = {
-    "xi": [0.1, 0.21, 0.4],
+    "xi": [0.21, 0.4],
     "m": [1.0, 6.0],
     "n_aux": [1.0, 3.0, 10.0],
     "c": [0.01, 0.02, 0.05],
-    "r": [4.0, 1.5],
+    "r": [4.0, 1.5, 0.6],
+    "eta": [2.0, 0.1],
     "mirror": [0.0, 1.0],
 }
-FIXED = {"eta": 2.0, "n_adapt": 1.0, "tol": 0.01}
+FIXED = {"n_adapt": 1.0, "tol": 0.01}
 
 
 def candidates() -> list[dict]:
@@ -112,8 +113,7 @@ def main(argv=None) -> int:
             }
         )
         log(
-            f"+ xi={cands[j]['xi']} m={cands[j]['m']} n_aux={cands[j]['n_aux']} c={cands[j]['c']} r={cands[j]['r']} "
-            f"mirror={cands[j]['mirror']:.0f}: alone "
+            "+ " + " ".join(f"{f}={cands[j][f]:g}" for f in GRID) + ": alone "
             f"{rows[-1]['alone_success']:.1%}; portfolio of {len(rows)}: success {ok.mean():.1%}, "
             f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}"
         )

@@ -28,15 +28,15 @@ from .types import Array, Env, Options, Params, Status, as_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
-# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 36 candidates),
-# never the evaluation suite (seed 2026): the first four greedy picks (a fifth and sixth moved the
-# training median by less than 0.001; docs/any-map.md).
+# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 432 candidates),
+# never the evaluation suite (seed 2026): the first four greedy picks (a fifth moved the training p90
+# by less than 0.01 and the median by less than 0.001; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.4, 2.0, 4.0, 6.0, 3.0, 1.0, 0.01, 0.01, 0.0],
-        [0.1, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01, 0.0],
-        [0.4, 2.0, 4.0, 1.0, 10.0, 1.0, 0.02, 0.01, 0.0],
-        [0.4, 2.0, 4.0, 1.0, 1.0, 1.0, 0.01, 0.01, 0.0],
+        [0.4, 2.0, 1.5, 1.0, 1.0, 1.0, 0.02, 0.01, 1.0],
+        [0.4, 0.1, 4.0, 6.0, 3.0, 1.0, 0.05, 0.01, 0.0],
+        [0.21, 0.1, 0.6, 1.0, 10.0, 1.0, 0.01, 0.01, 1.0],
+        [0.4, 2.0, 0.6, 6.0, 3.0, 1.0, 0.01, 0.01, 0.0],
     ]
 )
 
@@ -85,12 +85,13 @@ class PortfolioOptions:
     """Settings of :func:`plan_portfolio` (static).
 
     Attributes:
-      top: reached runs per world recorded and shortcut (the shortest by D_trav).
+      top: reached runs per world recorded and shortcut (the shortest by D_trav);
+        the default, 4, is every run of the default portfolio, as it was trained.
       size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`).
       shortcut: False keeps the runs' own paths (resampled to ``size`` points).
     """
 
-    top: int = 3
+    top: int = 4
     size: int = DEFAULT_SIZE
     passes: int = DEFAULT_PASSES
     margin: float = DEFAULT_MARGIN
