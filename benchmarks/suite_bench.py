@@ -12,6 +12,7 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
 * ``iapf_plus_e6``: I-APF+ (``method="iapf_plus"``) with the E6 gains, its own path;
 * ``iapf_plus_e6_shortcut``: the same, shortcut (``plan_portfolio`` of one gain set);
 * ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting
+  (``best_float32``: the same with ``--precision float32``)
   (these two compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
@@ -143,10 +144,12 @@ def run_apf(worlds, method: str, params: Params, max_steps: int, repeats: int) -
 
 
 def run_portfolio(
-    worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int, mirror=None
+    worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int, mirror=None, dt=jnp.float64
 ) -> Outcome:
-    """plan_portfolio over every world (I-APF+): the whole pipeline timed (batch, records, shortcuts, host glue)."""
-    dt = jnp.float64
+    """plan_portfolio over every world (I-APF+): the whole pipeline timed (batch, records, shortcuts, host glue).
+
+    ``dt``: the planner's dtype (the paths are checked again in float64 either way).
+    """
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
     gains = Params(*(jnp.asarray(v, dt) for v in gains))
@@ -336,9 +339,10 @@ def main(argv=None) -> int:
     if MODES[args.mode]["portfolio"] or args.any_map:
         one = Params(*(jnp.asarray([v]) for v in e6))
         outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), steps, repeats)
-        outcomes["best"] = run_portfolio(
-            worlds, default_gains(jnp.float64), PortfolioOptions(), steps, repeats, default_mirror()
-        )
+        for name, dt in (("best", jnp.float64), ("best_float32", jnp.float32)):
+            outcomes[name] = run_portfolio(
+                worlds, default_gains(dt), PortfolioOptions(), steps, repeats, default_mirror(), dt
+            )
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))
         log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")

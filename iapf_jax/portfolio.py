@@ -18,6 +18,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
+from jax.sharding import PartitionSpec as P
 
 from .batch import plan_batch
 from .batch.pool import batch_axes, env_axes
@@ -272,9 +274,10 @@ def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> Portf
     order = np.argsort(np.where(reached, d_trav, np.inf), axis=1, kind="stable")[:, :top]
     rows = (np.arange(w)[:, None] * k + order).reshape(-1)
     worlds = np.repeat(np.arange(w), top)
-    flat = (reached.reshape(-1), steps.reshape(-1))
     runs = (runs_start, runs_params, runs_env, flip)
-    pts, cnt, length = _candidates(runs, env, w, rows, worlds, *flat, options, settings)
+    pts, cnt, length = _candidates(
+        runs, env, w, rows, worlds, reached.reshape(-1), steps.reshape(-1), options, settings
+    )
     length = length.reshape(w, top)
     n, size = rows.shape[0], settings.size
 
@@ -298,31 +301,12 @@ def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> Portf
     return result
 
 
-def _recorded_run(start, params, env, options: Options):
-    """``plan`` of one run with its trajectory, written as a scan whose outputs are the positions.
-
-    ``Options.record`` writes each point into a buffer at the run's own step
-    index: under ``vmap`` that is a scatter, which XLA:CPU may copy whole at
-    every step. Here every lane emits its position at every iteration (a
-    finished run stays where it stopped), so the stacked output is written at
-    the loop index, the same for all lanes, in place. The trajectory is
-    (options.max_steps + 1, 2), start first; points past ``steps`` repeat the last.
-    """
-    start, params, env = as_dtype(start, params, env)
-    stepper = make_stepper(params, env, dataclasses.replace(options, record=False))
-
-    def body(st, _):
-        st = stepper.step(st)
-        return st, jnp.stack([st.x, st.y])
-
-    st, ys = jax.lax.scan(body, stepper.init(start), None, length=options.max_steps)
-    return stepper.finish(st)._replace(trajectory=jnp.concatenate([start[None], ys]))
-
-
 # Most candidate runs per compiled call; fewer are padded to a power of two (few compiled shapes).
 _CHUNK = 256
-# Shortest recording loop (a power of two, like every length: few compiled shapes).
-_MIN_RECORD = 256
+# Steps per recording call: a run is recorded by calling one compiled segment of this many steps
+# until every lane has stopped, so one program per obstacle count serves every run length, and a
+# chunk runs at most this many steps past its longest run.
+_RECORD_SEGMENT = 256
 
 
 def _lanes(n: int) -> int:
@@ -343,10 +327,9 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     ``env`` the worlds' own (W). A mirrored run is recorded in its mirrored
     world, its path reflected back, and that path checked again in the world.
 
-    The runs are recorded grouped by their step count (each group's loop as
-    long as its longest run, rounded up to a power of two), then shortcut in
-    fixed-size chunks; the two are compiled apart, so the shortcut compiles
-    once per obstacle count whatever the run lengths.
+    The runs are recorded in chunks of runs of like step counts (``steps``, the
+    batch's; :func:`_record`), then shortcut in chunks; each compiles once per
+    obstacle count, whatever the run lengths.
     """
     runs_start, runs_params, runs_env, flip = runs
     n_runs = runs_start.shape[0]
@@ -358,20 +341,21 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     live = np.flatnonzero(reached[rows])
     if not len(live):
         return pts, cnt, length
-    loop = np.maximum(_MIN_RECORD, 1 << np.ceil(np.log2(np.maximum(steps[rows[live]], 1))).astype(int))
     sampled = np.zeros((n, size, 2), dtype)
     n_steps = np.zeros(n, np.int32)
     d_trav = np.full(n, np.inf, dtype)
     ok = np.zeros(n, bool)
-    for max_steps in np.unique(loop):
-        rec = dataclasses.replace(options, max_steps=int(max_steps))  # _recorded_run ignores record
-        for part, pad in _chunks(live[loop == max_steps]):
+    # runs grouped by the recording segments their batch steps need, rounded up to a power of two, so
+    # that a chunk's short runs do not wait long for its longest
+    segs = -(-(steps[rows[live]] + 1) // _RECORD_SEGMENT)
+    group = 1 << np.ceil(np.log2(np.maximum(segs, 1))).astype(int)
+    for g in np.unique(group):
+        n_seg = int(min(g, -(-options.max_steps // _RECORD_SEGMENT)))
+        for part, pad in _chunks(live[group == g]):
             r = rows[pad]
-            out = _record(
-                runs_start[r], Params(*(x[r] for x in runs_params)), _take_env(runs_env, n_runs, r), rec, size
-            )
-            got = [np.asarray(x)[: len(part)] for x in out]
-            sampled[part], n_steps[part], d_trav[part], ok[part] = got
+            p_r = Params(*(x[r] for x in runs_params))
+            out = _record(runs_start[r], p_r, _take_env(runs_env, n_runs, r), options, size, n_seg)
+            sampled[part], n_steps[part], d_trav[part], ok[part] = (x[: len(part)] for x in out)
     back = np.flatnonzero(flip[rows] & ok)  # mirrored runs: their paths reflected back into the world
     if len(back):
         sy = np.asarray(runs_start)[rows[back], 1]
@@ -418,23 +402,108 @@ def score_gains(
     res, *runs = _run_all(starts, env, gains, mirror, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
     rows = np.arange(w * k)
-    _, _, length = _candidates(tuple(runs), env, w, rows, rows // k, reached, np.asarray(res.steps), options, settings)
+    steps = np.asarray(res.steps)
+    _, _, length = _candidates(tuple(runs), env, w, rows, rows // k, reached, steps, options, settings)
     return length.reshape(w, k)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "size"))
-def _record(starts, params, env, options: Options, size: int):
-    """Per run: (its path resampled to ``size`` points (all vertices when it has no more), steps,
-    D_trav, reached with a collision-free path (segment by segment))."""
+def _record(starts, params, env, options: Options, size: int, n_seg: int):
+    """Runs the L runs again with their trajectory (L a power of two), ``n_seg`` segments.
+
+    Returns NumPy arrays, per run: its path resampled to ``size`` points (all
+    vertices when it has no more), steps, D_trav, and whether it reached the
+    goal by a collision-free path (segment by segment). The same runs as the
+    batch's: the step is the same step, so in float64 without FMA the same bits
+    (a run that has not stopped after ``n_seg`` segments, possible only where
+    rounding differs, is not REACHED and so not kept).
+    """
+    devs = _record_devices(starts.shape[0])
+    opts = dataclasses.replace(options, record=False)
+    st = _rec_init(starts, params, env, opts, devs)
+    parts = [starts[:, None]]
+    for _ in range(n_seg):  # dispatched without waiting: the segment count is known
+        st, ys = _rec_segment(st, params, env, opts, devs)
+        parts.append(ys)
+    traj = np.concatenate([np.asarray(x) for x in parts], axis=1)  # (L, 1 + segments * _RECORD_SEGMENT, 2), start first
+    t_pad = 1 << int(np.ceil(np.log2(traj.shape[1])))  # few shapes for the check
+    traj = np.concatenate([traj, np.repeat(traj[:, -1:], t_pad - traj.shape[1], axis=1)], axis=1)
+    steps, status, d_trav = (np.asarray(x) for x in _rec_finish(st, params, env, opts, devs))
+    sampled, clear = (np.asarray(x) for x in _rec_check(jnp.asarray(traj), steps + 1, env, size))
+    return sampled, steps, d_trav, (status == Status.REACHED) & (clear > 0)
+
+
+def _record_devices(lanes: int) -> tuple:
+    """The devices a chunk of ``lanes`` runs is split over: all of them when each gets 8 or more."""
+    devs = jax.devices()
+    return tuple(devs) if len(devs) > 1 and lanes % len(devs) == 0 and lanes // len(devs) >= 8 else tuple(devs[:1])
+
+
+def _lanes_map(fn, devs, args, axes):
+    """``fn(*args)`` with axis 0 of the ``axes == 0`` leaves split over ``devs`` (``shard_map``,
+    no communication); every output is per lane."""
+    if len(devs) == 1:
+        return fn(*args)
+    mesh = Mesh(np.array(devs), ("lanes",))
+    specs = jax.tree.map(lambda ax: P("lanes") if ax == 0 else P(), axes, is_leaf=lambda x: x is None)
+    return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P("lanes"), check_vma=False)(*args)
+
+
+@functools.partial(jax.jit, static_argnames=("options", "devs"))
+def _rec_init(starts, params, env, options: Options, devs):
     p_axes, e_axes = batch_axes(params, env)
 
-    def one(s, p, e):
-        r = _recorded_run(s, p, e, options)
-        count = r.steps + 1
-        ok = (r.status == Status.REACHED) & (path_clearance(r.trajectory, count, e) > 0)
-        return _resample(r.trajectory, count, size), r.steps, r.d_trav, ok
+    def local(s, p, e):
+        return jax.vmap(
+            lambda s, p, e: make_stepper(*as_dtype(s, p, e)[1:], options).init(s), in_axes=(0, p_axes, e_axes)
+        )(s, p, e)
 
-    return jax.vmap(one, in_axes=(0, p_axes, e_axes))(starts, params, env)
+    return _lanes_map(local, devs, (starts, params, env), (0, p_axes, e_axes))
+
+
+@functools.partial(jax.jit, static_argnames=("options", "devs"))
+def _rec_segment(st, params, env, options: Options, devs):
+    """_RECORD_SEGMENT steps of every lane: (state, positions (L, _RECORD_SEGMENT, 2)); a stopped run stays put."""
+    p_axes, e_axes = batch_axes(params, env)
+
+    def one(st, p, e):
+        step = make_stepper(*as_dtype(st.q, p, e)[1:], options).step  # the dtypes init gave the state
+
+        def body(st, _):
+            st = step(st)
+            return st, jnp.stack([st.x, st.y])
+
+        return jax.lax.scan(body, st, None, length=_RECORD_SEGMENT)
+
+    def local(st, p, e):
+        return jax.vmap(one, in_axes=(0, p_axes, e_axes))(st, p, e)
+
+    st_axes = jax.tree.map(lambda _: 0, st)
+    return _lanes_map(local, devs, (st, params, env), (st_axes, p_axes, e_axes))
+
+
+@functools.partial(jax.jit, static_argnames=("options", "devs"))
+def _rec_finish(st, params, env, options: Options, devs):
+    p_axes, e_axes = batch_axes(params, env)
+
+    def one(st, p, e):
+        r = make_stepper(*as_dtype(st.q, p, e)[1:], options).finish(st)
+        return r.steps, r.status, r.d_trav
+
+    def local(st, p, e):
+        return jax.vmap(one, in_axes=(0, p_axes, e_axes))(st, p, e)
+
+    st_axes = jax.tree.map(lambda _: 0, st)
+    return _lanes_map(local, devs, (st, params, env), (st_axes, p_axes, e_axes))
+
+
+@functools.partial(jax.jit, static_argnames=("size",))
+def _rec_check(traj, count, env, size: int):
+    """Per run: (the path ``traj[:count]`` resampled to ``size`` points, its least clearance)."""
+
+    def one(t, c, e):
+        return _resample(t, c, size), path_clearance(t, c, e)
+
+    return jax.vmap(one, in_axes=(0, 0, env_axes(env)))(traj, count, env)
 
 
 @jax.jit
