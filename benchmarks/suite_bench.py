@@ -13,7 +13,7 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
 * ``iapf_plus_e6_shortcut``: the same, shortcut (``plan_portfolio`` of one gain set);
 * ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting
   (``best_float32``: the same with ``--precision float32``)
-  (these two compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
+  (these compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
 * ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan.

@@ -93,6 +93,7 @@ _EXPORTS = {
     "PortfolioOptions": ".portfolio",
     "PortfolioResult": ".portfolio",
     "default_gains": ".portfolio",
+    "default_mirror": ".portfolio",
     "plan_portfolio": ".portfolio",
     "score_gains": ".portfolio",
     "Shortcut": ".shortcut",
@@ -186,6 +187,7 @@ if TYPE_CHECKING:
     from .portfolio import PortfolioOptions as PortfolioOptions
     from .portfolio import PortfolioResult as PortfolioResult
     from .portfolio import default_gains as default_gains
+    from .portfolio import default_mirror as default_mirror
     from .portfolio import plan_portfolio as plan_portfolio
     from .portfolio import score_gains as score_gains
     from .shortcut import Shortcut as Shortcut

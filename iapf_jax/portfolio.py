@@ -128,10 +128,18 @@ def _gain_sets(gains: Params, dtype) -> Params:
 
 
 def _mirror_flags(gains, mirror) -> np.ndarray:
-    if mirror is None:
-        k = len(DEFAULT_PORTFOLIO) if gains is None else jnp.shape(_gain_sets(gains, jnp.float32).xi)[0]
-        return default_mirror() if gains is None else np.zeros(k, bool)
-    return np.asarray(mirror, bool).reshape(-1)
+    """(K,) bool mirror flags: ``mirror`` as given, else :func:`default_mirror` for the default gains, else none."""
+    if mirror is not None:
+        return np.asarray(mirror, bool).reshape(-1)
+    if gains is None:
+        return default_mirror()
+    return np.zeros(jnp.shape(_gain_sets(gains, jnp.float32).xi)[0], bool)
+
+
+def _check_mirror(mirror: np.ndarray, gains: Params) -> None:
+    k = jnp.shape(gains.xi)[0]
+    if mirror.shape != (k,):
+        raise ValueError(f"mirror: one flag per gain set ({k}), got shape {mirror.shape}")
 
 
 def _mirrored(env: Env, sy, flip) -> Env:
@@ -207,8 +215,7 @@ def plan_portfolio(
     dtype = starts.dtype
     mirror = _mirror_flags(gains, mirror)
     gains = _gain_sets(default_gains(dtype) if gains is None else gains, dtype)
-    if mirror.shape != (jnp.shape(gains.xi)[0],):
-        raise ValueError(f"mirror: one flag per gain set ({jnp.shape(gains.xi)[0]}), got shape {mirror.shape}")
+    _check_mirror(mirror, gains)
     tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
     groups = _buckets(env, w)
     if len(groups) == 1:
@@ -303,10 +310,18 @@ def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> Portf
 
 # Most candidate runs per compiled call; fewer are padded to a power of two (few compiled shapes).
 _CHUNK = 256
-# Steps per recording call: a run is recorded by calling one compiled segment of this many steps
-# until every lane has stopped, so one program per obstacle count serves every run length, and a
-# chunk runs at most this many steps past its longest run.
+# Steps per recording call: a chunk of runs is recorded by calling one compiled segment of this
+# many steps as often as its longest run needs (known from the batch, rounded up to a power of two
+# of segments), so one program per obstacle count serves every run length.
 _RECORD_SEGMENT = 256
+
+
+def _record_segments(steps: np.ndarray, max_steps: int) -> np.ndarray:
+    """Recording segments for runs of ``steps`` steps: enough for steps + 1 step calls (the call after
+    the last step decides the status), rounded up to a power of two, at most what max_steps + 1 calls need."""
+    need = -(-(np.asarray(steps, np.int64) + 1) // _RECORD_SEGMENT)
+    group = 1 << np.ceil(np.log2(np.maximum(need, 1))).astype(np.int64)
+    return np.minimum(group, -(-(max_steps + 1) // _RECORD_SEGMENT))
 
 
 def _lanes(n: int) -> int:
@@ -347,11 +362,9 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     ok = np.zeros(n, bool)
     # runs grouped by the recording segments their batch steps need, rounded up to a power of two, so
     # that a chunk's short runs do not wait long for its longest
-    segs = -(-(steps[rows[live]] + 1) // _RECORD_SEGMENT)
-    group = 1 << np.ceil(np.log2(np.maximum(segs, 1))).astype(int)
-    for g in np.unique(group):
-        n_seg = int(min(g, -(-options.max_steps // _RECORD_SEGMENT)))
-        for part, pad in _chunks(live[group == g]):
+    group = _record_segments(steps[rows[live]], options.max_steps)
+    for n_seg in np.unique(group).tolist():
+        for part, pad in _chunks(live[group == n_seg]):
             r = rows[pad]
             p_r = Params(*(x[r] for x in runs_params))
             out = _record(runs_start[r], p_r, _take_env(runs_env, n_runs, r), options, size, n_seg)
@@ -398,6 +411,7 @@ def score_gains(
     starts = jnp.asarray(starts)
     mirror = _mirror_flags(gains, mirror)
     gains = _gain_sets(gains, starts.dtype)
+    _check_mirror(mirror, gains)
     w, k = starts.shape[0], jnp.shape(gains.xi)[0]
     res, *runs = _run_all(starts, env, gains, mirror, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
@@ -414,8 +428,9 @@ def _record(starts, params, env, options: Options, size: int, n_seg: int):
     vertices when it has no more), steps, D_trav, and whether it reached the
     goal by a collision-free path (segment by segment). The same runs as the
     batch's: the step is the same step, so in float64 without FMA the same bits
-    (a run that has not stopped after ``n_seg`` segments, possible only where
-    rounding differs, is not REACHED and so not kept).
+    (a run still running after ``n_seg`` segments, which the caller's count
+    rules out unless rounding differs from the batch's, is not REACHED and so
+    not kept).
     """
     devs = _record_devices(starts.shape[0])
     opts = dataclasses.replace(options, record=False)

@@ -217,6 +217,19 @@ def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
         plan_portfolio(st, env, gains, mirror=[True, False])
 
 
+def test_recording_makes_one_step_call_more_than_the_steps():
+    from iapf_jax.portfolio import _RECORD_SEGMENT, _record_segments
+
+    steps = np.array([0, 1, 254, 255, 256, 511, 512, 700, 1023, 1024, 5000])
+    for max_steps in (1024, 5000):
+        s = np.minimum(steps, max_steps)
+        n_seg = _record_segments(s, max_steps)
+        assert np.all(n_seg * _RECORD_SEGMENT >= s + 1)  # a run that reaches the goal at max_steps included
+        cap = -(-(max_steps + 1) // _RECORD_SEGMENT)
+        assert np.all((((n_seg & (n_seg - 1)) == 0) | (n_seg == cap)) & (n_seg <= cap))
+    assert _record_segments(np.array([1024]), 1024).tolist() == [5]  # 1,025 calls: 5 segments, not 4
+
+
 def test_portfolio_buckets_worlds_by_obstacle_count():
     envs = [ia.make_env([10.0, 5.0], np.full((n, 3), [5.0, 5.0, 0.1]), dtype=jnp.float64) for n in (3, 20, 9, 40)]
     groups = _buckets(ia.stack_envs(envs), 4)

@@ -176,7 +176,8 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
     # until every lane is idle.
     widths = stage_widths(w)
     per_run = -(-(options.max_steps + 1) // segment) + 1  # segments one run can span (a refill may start it late)
-    bound = (jnp.asarray(n_valid, jnp.float32) + 1.0) * float(per_run * segment)  # steps of pool iterations
+    # in steps, as ``iterations`` counts; capped below int32's range, which no correct stage reaches
+    bound = jnp.minimum((jnp.asarray(n_valid, jnp.float32) + 1.0) * float(per_run * segment), 2.0e9)
     iterations = []
     for k, width in enumerate(widths):
         if k:
@@ -188,8 +189,8 @@ def pool(starts, params: Params, env: Env, n_valid, options: Options, rules: Rul
             # stage 0 (the only one that refills) runs until every run has been started and the live lanes
             # fit the next stage; the last stage until every lane is idle. A run takes at most
             # ceil((max_steps + 1) / segment) segments and stage 0 starts a run in every segment that has
-            # an idle lane, so a stage never needs more than `bound` segments: the loop is bounded even if
-            # a fault left a run unstartable (its row then keeps the idle status and 0 steps)
+            # an idle lane, so a stage never needs more than `bound` steps of iterations: the loop is
+            # bounded even if a fault left a run unstartable (its row then keeps the idle status and 0 steps)
             live = jnp.sum(p.lane < n, dtype=jnp.int32)
             pending = n_valid - p.next_run
             more = (pending > 0) | (live > nxt)
