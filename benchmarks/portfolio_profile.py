@@ -1,0 +1,80 @@
+"""Where ``plan_portfolio``'s time goes: the batch, recording the reached runs again, shortcutting.
+
+    python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4]
+
+Plans every world of a suite (default: the training suite of
+``portfolio_train.py``, seed 7) with the default portfolio, float64, as
+``suite_bench.py``'s ``best`` does, and times the three stages by wrapping
+them (each call ``block_until_ready``-ed): the first call (compiles) and
+``--repeats`` warm ones. Prints the success, the length / shortest path and
+the plans/s of the last call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+if "--xla_cpu_max_isa" not in os.environ.get("XLA_FLAGS", ""):  # float64 as iapf sets it (see suite_bench.py)
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()
+
+import harness  # noqa: E402  (host devices and x64 before JAX starts)
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from iapf_jax import Options, Status  # noqa: E402
+from iapf_jax import portfolio as pf  # noqa: E402
+from iapf_jax.io.suite import read_suite  # noqa: E402
+from iapf_jax.types import stack_envs  # noqa: E402
+
+STAGES = {"batch": "plan_batch", "record": "_record", "shortcut": "_shortcut_many"}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--suite", default="benchmarks/out/suite-train-25-s7", help="a suite folder (iapf suite generate)")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--top", type=int, default=pf.PortfolioOptions().top)
+    args = ap.parse_args(argv)
+    harness.machine_info()
+    spent: dict[str, float] = {}
+
+    def timed(name, fn):
+        def call(*a, **k):
+            t = time.perf_counter()
+            out = jax.block_until_ready(fn(*a, **k))
+            spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+            return out
+
+        return call
+
+    for name, attr in STAGES.items():  # the module's own names, which plan_portfolio looks up at call time
+        setattr(pf, attr, timed(name, getattr(pf, attr)))
+    worlds, index = read_suite(args.suite)
+    dt = jnp.float64
+    starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
+    env = stack_envs([w.env(dt) for w in worlds])
+    opts = Options(method="iapf_plus", max_steps=5000)
+    settings = pf.PortfolioOptions(top=args.top)
+    for rep in range(args.repeats + 1):
+        spent.clear()
+        t = time.perf_counter()
+        res = pf.plan_portfolio(starts, env, None, opts, settings)
+        total = time.perf_counter() - t
+        parts = ", ".join(f"{k} {v:.2f} s" for k, v in spent.items())
+        label = "first (compiles)" if rep == 0 else "warm"
+        print(f"{label}: {total:.2f} s ({parts}); {len(worlds) / total:.1f} plans/s", flush=True)
+    ok = res.status == Status.REACHED
+    ratio = res.length / index["shortest_lower"]
+    print(
+        f"success {ok.mean():.3f}, length / shortest median {np.median(ratio[ok]):.4f}, "
+        f"p90 {np.quantile(ratio[ok], 0.9):.4f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    main()
