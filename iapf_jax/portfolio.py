@@ -127,19 +127,12 @@ def _gain_sets(gains: Params, dtype) -> Params:
     return Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
 
 
-def _mirror_flags(gains, mirror) -> np.ndarray:
-    """(K,) bool mirror flags: ``mirror`` as given, else :func:`default_mirror` for the default gains, else none."""
-    if mirror is not None:
-        return np.asarray(mirror, bool).reshape(-1)
-    if gains is None:
-        return default_mirror()
-    return np.zeros(jnp.shape(_gain_sets(gains, jnp.float32).xi)[0], bool)
-
-
-def _check_mirror(mirror: np.ndarray, gains: Params) -> None:
-    k = jnp.shape(gains.xi)[0]
-    if mirror.shape != (k,):
-        raise ValueError(f"mirror: one flag per gain set ({k}), got shape {mirror.shape}")
+def _mirror_flags(mirror, k: int) -> np.ndarray:
+    """(K,) bool mirror flags: ``mirror`` (checked: one per gain set), or none mirrored when None."""
+    flags = np.zeros(k, bool) if mirror is None else np.asarray(mirror, bool).reshape(-1)
+    if flags.shape != (k,):
+        raise ValueError(f"mirror: one flag per gain set ({k}), got shape {flags.shape}")
+    return flags
 
 
 def _mirrored(env: Env, sy, flip) -> Env:
@@ -166,11 +159,10 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
         runs_params = runs_params._replace(tol=jnp.repeat(jnp.broadcast_to(jnp.asarray(tol, dtype), (w,)), k))
     runs_env = _repeat_env(env, w, k)
     flip = np.tile(mirror, w)
-    if flip.any():  # every field per run, then the mirrored runs' worlds reflected
-        full = {"goal": 2, "obstacles": 3, "obstacle_radius": 2, "robot_radius": 1, "obstacle_mask": 2}
+    if flip.any():  # every field per run (the shared ones broadcast), then the mirrored runs' worlds reflected
         runs_env = Env._make(
-            None if x is None else (x if jnp.ndim(x) == full[f] else jnp.broadcast_to(x, (w * k,) + jnp.shape(x)))
-            for f, x in zip(Env._fields, runs_env)
+            x if x is None or ax == 0 else jnp.broadcast_to(x, (w * k,) + jnp.shape(x))
+            for x, ax in zip(runs_env, env_axes(runs_env))
         )
         runs_env = _mirrored(runs_env, runs_start[:, 1], jnp.asarray(flip))
     res = plan_batch(runs_start, runs_params, runs_env, dataclasses.replace(options, record=False))
@@ -213,9 +205,10 @@ def plan_portfolio(
     starts = starts[None] if starts.ndim == 1 else starts
     w = starts.shape[0]
     dtype = starts.dtype
-    mirror = _mirror_flags(gains, mirror)
-    gains = _gain_sets(default_gains(dtype) if gains is None else gains, dtype)
-    _check_mirror(mirror, gains)
+    if gains is None:  # the default portfolio, with its own mirror flags unless given
+        gains, mirror = default_gains(dtype), default_mirror() if mirror is None else mirror
+    gains = _gain_sets(gains, dtype)
+    mirror = _mirror_flags(mirror, jnp.shape(gains.xi)[0])
     tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
     groups = _buckets(env, w)
     if len(groups) == 1:
@@ -340,7 +333,7 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
 
     ``runs``: (starts, params, env, mirrored) of every run, from :func:`_run_all`;
     ``env`` the worlds' own (W). A mirrored run is recorded in its mirrored
-    world, its path reflected back, and that path checked again in the world.
+    world and its path reflected back before it is checked (in the world).
 
     The runs are recorded in chunks of runs of like step counts (``steps``, the
     batch's; :func:`_record`), then shortcut in chunks; each compiles once per
@@ -367,20 +360,12 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
         for part, pad in _chunks(live[group == n_seg]):
             r = rows[pad]
             p_r = Params(*(x[r] for x in runs_params))
-            out = _record(runs_start[r], p_r, _take_env(runs_env, n_runs, r), options, size, n_seg)
+            worlds_r = _take_env(env, w, worlds[pad])
+            out = _record(runs_start[r], p_r, _take_env(runs_env, n_runs, r), worlds_r, flip[r], options, size, n_seg)
             sampled[part], n_steps[part], d_trav[part], ok[part] = (x[: len(part)] for x in out)
-    back = np.flatnonzero(flip[rows] & ok)  # mirrored runs: their paths reflected back into the world
-    if len(back):
-        sy = np.asarray(runs_start)[rows[back], 1]
-        sampled[back, :, 1] = 2 * sy[:, None] - sampled[back, :, 1]
     # a run's own path, when it has at most `size` points, is kept whole: its resampled points are all of
     # its vertices with points spread between them, so the polyline is all `size` of them
     fits = n_steps + 1 <= size
-    # a reflected path that is kept whole is checked again in the world (the reflections round)
-    again = back[fits[back]]
-    for part, pad in _chunks(again):
-        clear = _clearance_many(jnp.asarray(sampled[pad]), _take_env(env, w, worlds[pad]))
-        ok[part] &= np.asarray(clear)[: len(part)] > 0
     if not settings.shortcut:
         return sampled, np.full(n, size, np.int32), np.where(ok & fits, d_trav, np.inf)
     for part, pad in _chunks(np.flatnonzero(ok)):
@@ -409,10 +394,9 @@ def score_gains(
     it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
     """
     starts = jnp.asarray(starts)
-    mirror = _mirror_flags(gains, mirror)
     gains = _gain_sets(gains, starts.dtype)
-    _check_mirror(mirror, gains)
     w, k = starts.shape[0], jnp.shape(gains.xi)[0]
+    mirror = _mirror_flags(mirror, k)
     res, *runs = _run_all(starts, env, gains, mirror, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
     rows = np.arange(w * k)
@@ -421,12 +405,14 @@ def score_gains(
     return length.reshape(w, k)
 
 
-def _record(starts, params, env, options: Options, size: int, n_seg: int):
+def _record(starts, params, env, world, flip, options: Options, size: int, n_seg: int):
     """Runs the L runs again with their trajectory (L a power of two), ``n_seg`` segments.
 
-    Returns NumPy arrays, per run: its path resampled to ``size`` points (all
-    vertices when it has no more), steps, D_trav, and whether it reached the
-    goal by a collision-free path (segment by segment). The same runs as the
+    ``env``: the runs' own worlds (mirrored where ``flip`` (L,)); ``world``: the
+    worlds they are checked in. Returns NumPy arrays, per run: its path
+    (reflected back where ``flip``) resampled to ``size`` points (all vertices
+    when it has no more), steps, D_trav, and whether it reached the goal by a
+    path clear of ``world``'s discs (segment by segment). The same runs as the
     batch's: the step is the same step, so in float64 without FMA the same bits
     (a run still running after ``n_seg`` segments, which the caller's count
     rules out unless rounding differs from the batch's, is not REACHED and so
@@ -440,10 +426,12 @@ def _record(starts, params, env, options: Options, size: int, n_seg: int):
         st, ys = _rec_segment(st, params, env, opts, devs)
         parts.append(ys)
     traj = np.concatenate([np.asarray(x) for x in parts], axis=1)  # (L, 1 + segments * _RECORD_SEGMENT, 2), start first
+    sy = np.asarray(starts)[flip, 1]
+    traj[flip, :, 1] = 2 * sy[:, None] - traj[flip, :, 1]  # mirrored runs back into their world
     t_pad = 1 << int(np.ceil(np.log2(traj.shape[1])))  # few shapes for the check
     traj = np.concatenate([traj, np.repeat(traj[:, -1:], t_pad - traj.shape[1], axis=1)], axis=1)
     steps, status, d_trav = (np.asarray(x) for x in _rec_finish(st, params, env, opts, devs))
-    sampled, clear = (np.asarray(x) for x in _rec_check(jnp.asarray(traj), steps + 1, env, size))
+    sampled, clear = (np.asarray(x) for x in _rec_check(jnp.asarray(traj), steps + 1, world, size))
     return sampled, steps, d_trav, (status == Status.REACHED) & (clear > 0)
 
 
@@ -463,25 +451,33 @@ def _lanes_map(fn, devs, args, axes):
     return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P("lanes"), check_vma=False)(*args)
 
 
+def _per_lane(one, devs, st, params, env):
+    """``one(st, params, env)`` of each lane (``vmap``; the lanes split over ``devs``), ``st`` per lane."""
+    p_axes, e_axes = batch_axes(params, env)
+    st_axes = jax.tree.map(lambda _: 0, st)
+
+    def local(st, p, e):
+        return jax.vmap(one, in_axes=(st_axes, p_axes, e_axes))(st, p, e)
+
+    return _lanes_map(local, devs, (st, params, env), (st_axes, p_axes, e_axes))
+
+
+def _stepper(q, params, env, options: Options):
+    """One lane's stepper, in the dtype of its position ``q``."""
+    return make_stepper(*as_dtype(q, params, env)[1:], options)
+
+
 @functools.partial(jax.jit, static_argnames=("options", "devs"))
 def _rec_init(starts, params, env, options: Options, devs):
-    p_axes, e_axes = batch_axes(params, env)
-
-    def local(s, p, e):
-        return jax.vmap(
-            lambda s, p, e: make_stepper(*as_dtype(s, p, e)[1:], options).init(s), in_axes=(0, p_axes, e_axes)
-        )(s, p, e)
-
-    return _lanes_map(local, devs, (starts, params, env), (0, p_axes, e_axes))
+    return _per_lane(lambda s, p, e: _stepper(s, p, e, options).init(s), devs, starts, params, env)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "devs"))
 def _rec_segment(st, params, env, options: Options, devs):
     """_RECORD_SEGMENT steps of every lane: (state, positions (L, _RECORD_SEGMENT, 2)); a stopped run stays put."""
-    p_axes, e_axes = batch_axes(params, env)
 
     def one(st, p, e):
-        step = make_stepper(*as_dtype(st.q, p, e)[1:], options).step  # the dtypes init gave the state
+        step = _stepper(st.q, p, e, options).step
 
         def body(st, _):
             st = step(st)
@@ -489,26 +485,16 @@ def _rec_segment(st, params, env, options: Options, devs):
 
         return jax.lax.scan(body, st, None, length=_RECORD_SEGMENT)
 
-    def local(st, p, e):
-        return jax.vmap(one, in_axes=(0, p_axes, e_axes))(st, p, e)
-
-    st_axes = jax.tree.map(lambda _: 0, st)
-    return _lanes_map(local, devs, (st, params, env), (st_axes, p_axes, e_axes))
+    return _per_lane(one, devs, st, params, env)
 
 
 @functools.partial(jax.jit, static_argnames=("options", "devs"))
 def _rec_finish(st, params, env, options: Options, devs):
-    p_axes, e_axes = batch_axes(params, env)
-
     def one(st, p, e):
-        r = make_stepper(*as_dtype(st.q, p, e)[1:], options).finish(st)
+        r = _stepper(st.q, p, e, options).finish(st)
         return r.steps, r.status, r.d_trav
 
-    def local(st, p, e):
-        return jax.vmap(one, in_axes=(0, p_axes, e_axes))(st, p, e)
-
-    st_axes = jax.tree.map(lambda _: 0, st)
-    return _lanes_map(local, devs, (st, params, env), (st_axes, p_axes, e_axes))
+    return _per_lane(one, devs, st, params, env)
 
 
 @functools.partial(jax.jit, static_argnames=("size",))
@@ -519,12 +505,6 @@ def _rec_check(traj, count, env, size: int):
         return _resample(t, c, size), path_clearance(t, c, e)
 
     return jax.vmap(one, in_axes=(0, 0, env_axes(env)))(traj, count, env)
-
-
-@jax.jit
-def _clearance_many(paths, env):
-    """path_clearance of each (size, 2) path, all its points vertices."""
-    return jax.vmap(lambda p, e: path_clearance(p, p.shape[0], e), in_axes=(0, env_axes(env)))(paths, env)
 
 
 @functools.partial(jax.jit, static_argnames=("settings",))
