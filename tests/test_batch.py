@@ -248,3 +248,23 @@ def test_valid_plans_the_leading_rows_only(devices, engine):
             executed = int((np.asarray(stats.iterations, np.int64) * np.asarray(stats.lanes, np.int64)).sum())
             one_segment = auto_segment(OPTS.max_steps) * 150  # the pool's granularity: a segment at full width
             assert executed <= 2 * useful + one_segment, (valid, executed, useful)
+
+
+def test_sharded_results_pack_into_words_bit_for_bit():
+    # the sharded pool gathers its results as one uint32 array: every dtype must come back with the same bits
+    from iapf_jax.batch.shard import pack, unpack
+
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 1e-30, -3.25]
+    leaves = [jnp.asarray(special, dt) for dt in (jnp.float64, jnp.float32, jnp.float16, jnp.bfloat16)]
+    leaves += [jnp.asarray(np.arange(14).reshape(7, 2) * 1.1e5, jnp.float64), jnp.arange(-3, 4, dtype=jnp.int32)]
+    leaves += [jnp.asarray([True, False, True, True, False, False, True])]
+    packed, fields = pack(leaves)
+    assert packed.dtype == jnp.uint32 and packed.shape == (7, 2 + 1 + 1 + 1 + 4 + 1 + 1)
+    back = unpack(packed, fields)
+    for x, y in zip(leaves, back):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        if x.dtype == jnp.bool_ or x.dtype == jnp.int32:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        else:
+            bits = {2: np.uint16, 4: np.uint32, 8: np.uint64}[x.dtype.itemsize]
+            np.testing.assert_array_equal(np.asarray(x).view(bits), np.asarray(y).view(bits))

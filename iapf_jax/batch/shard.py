@@ -1,6 +1,14 @@
-"""Several devices: runs dealt out round-robin, one lane pool per device (``jax.shard_map``, no communication)."""
+"""Several devices: runs dealt out round-robin, one lane pool per device (``jax.shard_map``, no communication).
+
+The results come back to run order in one gather of one packed ``uint32``
+array (:func:`pack`), not one gather per result field: on host devices each
+collective costs about 100 us whatever its size (2-core Intel Xeon), more
+than the runs of a small batch take.
+"""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +32,48 @@ def deal(x: Array | float, d: int, n_loc: int) -> Array:
 def undeal(x: Array, b: int) -> Array:
     """Inverse of :func:`deal`: (d, n_loc, ...) -> (B, ...)."""
     return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])[:b]
+
+
+class Field(NamedTuple):
+    """Where one leaf sits in a packed row: its dtype, its shape per row and its word count."""
+
+    dtype: str
+    shape: tuple[int, ...]
+    words: int
+
+
+def _words(x: Array) -> Array:
+    """(n, ...) -> (n, k) uint32 holding each row's bits exactly."""
+    if x.dtype == jnp.bool_:
+        w = x.astype(jnp.uint32)
+    elif x.dtype.itemsize == 2:
+        w = jax.lax.bitcast_convert_type(x, jnp.uint16).astype(jnp.uint32)
+    else:  # 4 bytes as they are; 8 bytes gain a trailing axis of two words
+        w = jax.lax.bitcast_convert_type(x, jnp.uint32)
+    return w.reshape(x.shape[0], -1)
+
+
+def pack(leaves: list[Array]) -> tuple[Array, tuple[Field, ...]]:
+    """Leaves with one leading axis n -> one (n, k) uint32 array, and the :class:`Field` of each (bit-exact)."""
+    words = [_words(x) for x in leaves]
+    fields = tuple(Field(str(x.dtype), tuple(x.shape[1:]), w.shape[1]) for x, w in zip(leaves, words))
+    return jnp.concatenate(words, axis=1), fields
+
+
+def unpack(packed: Array, fields: tuple[Field, ...]) -> list[Array]:
+    """Inverse of :func:`pack`: (n, k) uint32 -> the leaves, each (n, *shape)."""
+    out, at, n = [], 0, packed.shape[0]
+    for f in fields:
+        w, at = packed[:, at : at + f.words], at + f.words
+        dtype = jnp.dtype(f.dtype)
+        if dtype == jnp.bool_:
+            out.append(w.reshape((n,) + f.shape) != 0)
+        elif dtype.itemsize == 2:
+            out.append(jax.lax.bitcast_convert_type(w.astype(jnp.uint16).reshape((n,) + f.shape), dtype))
+        else:
+            pair = (2,) if dtype.itemsize == 8 else ()
+            out.append(jax.lax.bitcast_convert_type(w.reshape((n,) + f.shape + pair), dtype))
+    return out
 
 
 def sharded_pool(
@@ -55,15 +105,17 @@ def sharded_pool(
         params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
         e = Env._make(sq(x, bx) for x, bx in zip(e, e_b))
         res, it, widths = pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment)
-        return jax.tree.map(lambda x: x[None], res), it[None], jnp.asarray([widths], jnp.int32)
+        packed, fields[:] = pack([x for x in res if x is not None])
+        return packed[None], it[None], jnp.asarray([widths], jnp.int32)
 
-    res_spec = Result._make([P("runs")] * 6 + [None, None])
+    fields: list[Field] = []  # filled by the trace of ``local``
     fn = jax.shard_map(
         local,
         mesh=mesh,
         in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), Env._make(spec(bx) for bx in e_b), P("runs")),
-        out_specs=(res_spec, P("runs"), P("runs")),
+        out_specs=(P("runs"), P("runs"), P("runs")),
         check_vma=False,  # no collectives: each device runs its own pool
     )
-    res, it, width = fn(deal(starts, d, n_loc), dealt_p, dealt_e, n_valid)
-    return jax.tree.map(lambda x: undeal(x, b), res), it, width
+    packed, it, width = fn(deal(starts, d, n_loc), dealt_p, dealt_e, n_valid)
+    res = Result._make(unpack(undeal(packed, b), tuple(fields)) + [None, None])
+    return res, it, width
