@@ -9,8 +9,11 @@ I-APF+ and shortcutting: ``iapf_jax.portfolio.score_gains``), giving a
 worlds x candidates matrix of path length / shortest path (inf: no
 collision-free path). A greedy pass then builds the portfolio: each time it
 adds the candidate that most lowers the sum over worlds of the best ratio so
-far (a world no chosen set solves counts as ``--penalty``), and stops at
-``--k`` sets. Prints the table and the Python literal of
+far (a world no chosen set solves counts as ``--penalty``) plus
+``--cost-weight`` x worlds x the candidate's work (thousands of steps per
+world: its batch run, and its recording when it reaches), and stops at
+``--k`` sets or when no candidate lowers that sum. ``--reuse`` chooses again
+from the saved matrices without scoring. Prints the table and the Python literal of
 ``iapf_jax.portfolio.DEFAULT_PORTFOLIO``.
 """
 
@@ -54,19 +57,30 @@ def candidates() -> list[dict]:
     return [dict(zip(keys, v), **FIXED) for v in itertools.product(*(GRID[k] for k in keys))]
 
 
-def greedy(ratio: np.ndarray, k: int, penalty: float) -> list[int]:
-    """Indices of up to ``k`` columns of ``ratio`` (W, C) chosen greedily to minimise sum_w min_chosen ratio."""
+def greedy(ratio: np.ndarray, k: int, penalty: float, cost: np.ndarray | None = None, weight: float = 0.0) -> list[int]:
+    """Indices of up to ``k`` columns of ``ratio`` (W, C) chosen greedily.
+
+    Minimises sum_w min_chosen ratio + weight * W * sum_chosen cost (cost (C,):
+    a candidate's work per world, in thousands of steps; weight 0: quality only).
+    Stops early when no candidate lowers the objective.
+    """
     r = np.where(np.isfinite(ratio), ratio, penalty)
+    c = np.zeros(r.shape[1]) if cost is None else weight * r.shape[0] * np.asarray(cost, float)
     best = np.full(r.shape[0], penalty)
     chosen: list[int] = []
     for _ in range(k):
-        gain = [np.sum(np.minimum(best, r[:, j])) for j in range(r.shape[1])]
+        gain = [np.sum(np.minimum(best, r[:, j])) + c[j] for j in range(r.shape[1])]
         j = int(np.argmin(gain))
         if j in chosen or gain[j] >= np.sum(best) - 1e-9:
             break
         chosen.append(j)
         best = np.minimum(best, r[:, j])
     return chosen
+
+
+def work(ratio: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """(C,) thousands of steps per world a candidate costs: its batch run, and its recording when reached."""
+    return (steps * (1.0 + np.isfinite(ratio))).mean(0) / 1000.0
 
 
 def main(argv=None) -> int:
@@ -76,6 +90,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7, help="training suite seed (the evaluation suite uses 2026)")
     ap.add_argument("--k", type=int, default=6, help="most gain sets in the portfolio")
     ap.add_argument("--penalty", type=float, default=3.0, help="ratio counted for an unsolved world")
+    ap.add_argument(
+        "--cost-weight",
+        type=float,
+        default=0.01,
+        help="length ratio per world that 1,000 steps per world of work cost (0: length alone; default %(default)s)",
+    )
+    ap.add_argument(
+        "--reuse", action="store_true", help="choose again from the saved ratios.npy and steps.npy, without scoring"
+    )
     args = ap.parse_args(argv)
     meta = harness.machine_info(mode="quick" if args.quick else "full")
     per = 10 if args.quick else 25
@@ -91,13 +114,18 @@ def main(argv=None) -> int:
     env = stack_envs([w.env(dt) for w in worlds])
     gains = Params(**{f: jnp.asarray([c[f] for c in cands], dt) for f in Params._fields})
     mirror = np.array([c["mirror"] != 0 for c in cands])
-    t = time.perf_counter()
-    opts = Options(method="iapf_plus", max_steps=5000)
-    length = score_gains(starts, env, gains, opts, PortfolioOptions(), mirror=mirror)
-    log(f"scored in {time.perf_counter() - t:.0f} s")
-    ratio = length / index["shortest_lower"][:, None]
-    np.save(suite / "ratios.npy", ratio)  # worlds x candidates, for choosing again without scoring again
-    chosen = greedy(ratio, args.k, args.penalty)
+    if args.reuse:
+        ratio, steps = np.load(suite / "ratios.npy"), np.load(suite / "steps.npy")
+    else:
+        t = time.perf_counter()
+        opts = Options(method="iapf_plus", max_steps=5000)
+        length, steps = score_gains(starts, env, gains, opts, PortfolioOptions(), mirror=mirror, with_steps=True)
+        log(f"scored in {time.perf_counter() - t:.0f} s")
+        ratio = length / index["shortest_lower"][:, None]
+        np.save(suite / "ratios.npy", ratio)  # worlds x candidates, for choosing again without scoring again
+        np.save(suite / "steps.npy", steps)  # worlds x candidates: moves of every run, reached or not
+    cost = work(ratio, steps)
+    chosen = greedy(ratio, args.k, args.penalty, cost, args.cost_weight)
     rows = []
     best = np.full(len(worlds), np.inf)
     for j in chosen:
@@ -110,12 +138,14 @@ def main(argv=None) -> int:
                 "portfolio_success": float(ok.mean()),
                 "portfolio_median": float(np.median(best[ok])),
                 "portfolio_p90": float(np.quantile(best[ok], 0.9)),
+                "work_ksteps_per_world": float(cost[j]),
             }
         )
         log(
             "+ " + " ".join(f"{f}={cands[j][f]:g}" for f in GRID) + ": alone "
             f"{rows[-1]['alone_success']:.1%}; portfolio of {len(rows)}: success {ok.mean():.1%}, "
-            f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}"
+            f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}; "
+            f"work {sum(r['work_ksteps_per_world'] for r in rows):.2f} k steps per world"
         )
     fields = (*Params._fields, "mirror")
     literal = ",\n".join(f"        [{', '.join(repr(float(cands[j][f])) for f in fields)}]" for j in chosen)
@@ -123,7 +153,7 @@ def main(argv=None) -> int:
     write_json(
         Path(args.out),
         {
-            "meta": {**meta, "seed": args.seed, "worlds": len(worlds)},
+            "meta": {**meta, "seed": args.seed, "worlds": len(worlds), "cost_weight": args.cost_weight},
             "chosen": rows,
             "candidates": cands,
             "success_alone": np.isfinite(ratio).mean(0).tolist(),

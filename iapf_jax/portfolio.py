@@ -31,14 +31,16 @@ from .types import Array, Env, Options, Params, Status, as_dtype
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
 # Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 432 candidates),
-# never the evaluation suite (seed 2026): the first four greedy picks (a fifth moved the training p90
-# by less than 0.01 and the median by less than 0.001; docs/any-map.md).
+# never the evaluation suite (seed 2026): a greedy pass that weighs path length against work (each
+# 1,000 steps per world of batch and recording count as 0.01 of length ratio per world) and stops when
+# no candidate pays for itself. Three sets, all with c = 0.05: training median 1.0026 and p90 1.063 at
+# 1.9 k steps per world, against 1.0025 and 1.049 at 7.6 k for the four sets chosen on length alone
+# (docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.4, 2.0, 1.5, 1.0, 1.0, 1.0, 0.02, 0.01, 1.0],
+        [0.4, 2.0, 1.5, 1.0, 10.0, 1.0, 0.05, 0.01, 1.0],
         [0.4, 0.1, 4.0, 6.0, 3.0, 1.0, 0.05, 0.01, 0.0],
-        [0.21, 0.1, 0.6, 1.0, 10.0, 1.0, 0.01, 0.01, 1.0],
-        [0.4, 2.0, 0.6, 6.0, 3.0, 1.0, 0.01, 0.01, 0.0],
+        [0.21, 0.1, 1.5, 6.0, 1.0, 1.0, 0.05, 0.01, 1.0],
     ]
 )
 
@@ -387,11 +389,14 @@ def score_gains(
     settings: PortfolioOptions = PortfolioOptions(),
     tol=None,
     mirror=None,
-) -> np.ndarray:
+    with_steps: bool = False,
+):
     """(W, K) polyline length of every world with every gain set (shortcut as in :func:`plan_portfolio`).
 
     inf where the run did not reach the goal or no collision-free path came of
     it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
+    With ``with_steps``, returns (length, steps): steps (W, K) int are the
+    moves of each run, reached or not (what the portfolio's batch pays for it).
     """
     starts = jnp.asarray(starts)
     gains = _gain_sets(gains, starts.dtype)
@@ -402,7 +407,7 @@ def score_gains(
     rows = np.arange(w * k)
     steps = np.asarray(res.steps)
     _, _, length = _candidates(tuple(runs), env, w, rows, rows // k, reached, steps, options, settings)
-    return length.reshape(w, k)
+    return (length.reshape(w, k), steps.reshape(w, k)) if with_steps else length.reshape(w, k)
 
 
 def _record(starts, params, env, world, flip, options: Options, size: int, n_seg: int):
