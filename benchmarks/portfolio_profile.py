@@ -1,20 +1,25 @@
 """Where ``plan_portfolio``'s time goes: the batch, recording the reached runs again, shortcutting.
 
     python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4]
+        [--portfolio benchmarks/portfolio_train.json:K] [--out FILE.json]
 
 Plans every world of a suite (default: the training suite of
 ``portfolio_train.py``, seed 7) with the default portfolio, float64, as
 ``suite_bench.py``'s ``best`` does, and times the three stages by wrapping
 them (each call ``block_until_ready``-ed): the first call (compiles) and
 ``--repeats`` warm ones. Prints the success, the length / shortest path and
-the plans/s of the last call.
+the plans/s of the last call. ``--portfolio FILE:K`` times the first K sets
+chosen in a ``portfolio_train.py`` JSON instead of the default portfolio (to
+compare portfolios); ``--out`` writes the timings and the machine as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
+from pathlib import Path
 
 if "--xla_cpu_max_isa" not in os.environ.get("XLA_FLAGS", ""):  # float64 as iapf sets it (see suite_bench.py)
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()
@@ -25,7 +30,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from iapf_jax import Options, Status  # noqa: E402
+from iapf_jax import Options, Params, Status  # noqa: E402
 from iapf_jax import portfolio as pf  # noqa: E402
 from iapf_jax.io.suite import read_suite  # noqa: E402
 from iapf_jax.types import stack_envs  # noqa: E402
@@ -38,9 +43,18 @@ def main(argv=None) -> int:
     ap.add_argument("--suite", default="benchmarks/out/suite-train-25-s7", help="a suite folder (iapf suite generate)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--top", type=int, default=pf.PortfolioOptions().top)
+    ap.add_argument("--portfolio", help="FILE:K, the first K sets chosen in a portfolio_train.py JSON")
+    ap.add_argument("--out", type=Path, help="write the timings as JSON")
     args = ap.parse_args(argv)
-    harness.machine_info()
+    gains = mirror = None  # the default portfolio
+    if args.portfolio:
+        path, _, k = args.portfolio.rpartition(":")
+        rows = json.loads(Path(path).read_text())["chosen"][: int(k)]
+        gains = Params(*(jnp.asarray([r[f] for r in rows], jnp.float64) for f in Params._fields))
+        mirror = np.array([r["mirror"] != 0 for r in rows])
+    meta = harness.machine_info(portfolio=args.portfolio or "default", top=args.top)
     spent: dict[str, float] = {}
+    calls = []
 
     def timed(name, fn):
         def call(*a, **k):
@@ -62,17 +76,26 @@ def main(argv=None) -> int:
     for rep in range(args.repeats + 1):
         spent.clear()
         t = time.perf_counter()
-        res = pf.plan_portfolio(starts, env, None, opts, settings)
+        res = pf.plan_portfolio(starts, env, gains, opts, settings, mirror=mirror)
         total = time.perf_counter() - t
         parts = ", ".join(f"{k} {v:.2f} s" for k, v in spent.items())
         label = "first (compiles)" if rep == 0 else "warm"
         print(f"{label}: {total:.2f} s ({parts}); {len(worlds) / total:.1f} plans/s", flush=True)
+        calls.append({"call": label, "total_s": total, **{f"{k}_s": v for k, v in spent.items()}})
     ok = res.status == Status.REACHED
     ratio = res.length / index["shortest_lower"]
+    quality = {
+        "success": float(ok.mean()),
+        "median": float(np.median(ratio[ok])),
+        "p90": float(np.quantile(ratio[ok], 0.9)),
+        "steps_per_world": float(np.asarray(res.steps).sum() / len(worlds)),
+    }
     print(
-        f"success {ok.mean():.3f}, length / shortest median {np.median(ratio[ok]):.4f}, "
-        f"p90 {np.quantile(ratio[ok], 0.9):.4f}"
+        f"success {quality['success']:.3f}, length / shortest median {quality['median']:.4f}, "
+        f"p90 {quality['p90']:.4f}; {quality['steps_per_world']:.0f} batch steps per world"
     )
+    if args.out:
+        harness.write_json(args.out, {"meta": {**meta, "worlds": len(worlds)}, "calls": calls, **quality})
     return 0
 
 

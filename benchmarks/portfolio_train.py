@@ -79,7 +79,12 @@ def greedy(ratio: np.ndarray, k: int, penalty: float, cost: np.ndarray | None = 
 
 
 def work(ratio: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    """(C,) thousands of steps per world a candidate costs: its batch run, and its recording when reached."""
+    """(C,) thousands of steps per world a candidate costs: its batch run, and its recording when reached.
+
+    Approximate: recording is counted where the candidate gave a collision-free
+    path (finite ratio), though a reached run whose path collides is recorded
+    too, and recording rounds a run up to 256-step segments.
+    """
     return (steps * (1.0 + np.isfinite(ratio))).mean(0) / 1000.0
 
 
@@ -115,7 +120,16 @@ def main(argv=None) -> int:
     gains = Params(**{f: jnp.asarray([c[f] for c in cands], dt) for f in Params._fields})
     mirror = np.array([c["mirror"] != 0 for c in cands])
     if args.reuse:
-        ratio, steps = np.load(suite / "ratios.npy"), np.load(suite / "steps.npy")
+        saved = [suite / "ratios.npy", suite / "steps.npy"]
+        missing = [str(f) for f in saved if not f.exists()]
+        if missing:
+            raise SystemExit(f"--reuse: {', '.join(missing)} not found; run once without --reuse to score")
+        ratio, steps = (np.load(f) for f in saved)
+        if ratio.shape != (len(worlds), len(cands)) or steps.shape != ratio.shape:
+            raise SystemExit(
+                f"--reuse: saved matrices are {ratio.shape} and {steps.shape}, this grid needs "
+                f"{(len(worlds), len(cands))}; run once without --reuse to score"
+            )
     else:
         t = time.perf_counter()
         opts = Options(method="iapf_plus", max_steps=5000)
@@ -139,13 +153,14 @@ def main(argv=None) -> int:
                 "portfolio_median": float(np.median(best[ok])),
                 "portfolio_p90": float(np.quantile(best[ok], 0.9)),
                 "work_ksteps_per_world": float(cost[j]),
+                "portfolio_work_ksteps_per_world": float(cost[chosen[: len(rows) + 1]].sum()),
             }
         )
         log(
             "+ " + " ".join(f"{f}={cands[j][f]:g}" for f in GRID) + ": alone "
             f"{rows[-1]['alone_success']:.1%}; portfolio of {len(rows)}: success {ok.mean():.1%}, "
             f"median {rows[-1]['portfolio_median']:.4f}, p90 {rows[-1]['portfolio_p90']:.4f}; "
-            f"work {sum(r['work_ksteps_per_world'] for r in rows):.2f} k steps per world"
+            f"work {rows[-1]['portfolio_work_ksteps_per_world']:.2f} k steps per world"
         )
     fields = (*Params._fields, "mirror")
     literal = ",\n".join(f"        [{', '.join(repr(float(cands[j][f])) for f in fields)}]" for j in chosen)
@@ -153,7 +168,15 @@ def main(argv=None) -> int:
     write_json(
         Path(args.out),
         {
-            "meta": {**meta, "seed": args.seed, "worlds": len(worlds), "cost_weight": args.cost_weight},
+            "meta": {
+                **meta,
+                "seed": args.seed,
+                "worlds": len(worlds),
+                "k": args.k,
+                "penalty": args.penalty,
+                "cost_weight": args.cost_weight,
+                "reused_matrices": args.reuse,
+            },
             "chosen": rows,
             "candidates": cands,
             "success_alone": np.isfinite(ratio).mean(0).tolist(),

@@ -90,7 +90,8 @@ class PortfolioOptions:
 
     Attributes:
       top: reached runs per world recorded and shortcut (the shortest by D_trav);
-        the default, 4, is every run of the default portfolio, as it was trained.
+        the default, 4, is at least the 3 sets of the default portfolio, so
+        every reached run is, as it was trained.
       size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`).
       shortcut: False keeps the runs' own paths (resampled to ``size`` points).
     """

@@ -131,11 +131,16 @@ def test_all_params_shared_and_python_floats():
     _assert_equal(batch_jit(starts, floats, env, OPTS, lanes=4, segment=8), res)
 
 
-def test_float32_dtype_and_agreement():
+@pytest.mark.parametrize("devices", ["one", "every"])
+def test_float32_dtype_and_agreement(devices):
+    # "every": the sharded pool, whose results travel packed as uint32 words
+    devs = tuple(jax.devices()[:1]) if devices == "one" else tuple(jax.devices())
     starts, params, env = _problem(40, jnp.float32, seed=7)
-    res = batch_jit(starts, params, env, OPTS, lanes=8, segment=16)
-    assert res.e_rg.dtype == jnp.float32 and res.final.dtype == jnp.float32
+    res = batch_jit(starts, params, env, OPTS, lanes=8, segment=16, devices=devs)
+    for k in ("e_rg", "d_trav", "min_clearance", "final"):
+        assert getattr(res, k).dtype == jnp.float32, k
     assert res.status.dtype == jnp.int32 and res.steps.dtype == jnp.int32
+    assert res.final.shape == (40, 2) and res.steps.shape == (40,)
     ref = batch_jit(starts, params, env, OPTS, engine="vmap")
     _assert_equal(res, ref, ("status", "steps"))
     np.testing.assert_allclose(np.asarray(res.final), np.asarray(ref.final), rtol=0, atol=1e-5)
@@ -261,6 +266,7 @@ def test_sharded_results_pack_into_words_bit_for_bit():
     packed, fields = pack(leaves)
     assert packed.dtype == jnp.uint32 and packed.shape == (7, 2 + 1 + 1 + 1 + 4 + 1 + 1)
     back = unpack(packed, fields)
+    assert len(back) == len(fields) == len(leaves)
     for x, y in zip(leaves, back):
         assert x.dtype == y.dtype and x.shape == y.shape
         if x.dtype == jnp.bool_ or x.dtype == jnp.int32:
