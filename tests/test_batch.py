@@ -191,6 +191,23 @@ def test_auto_lanes_invariants():
         assert auto_lanes(n, Options()) == auto_lanes(n, want)
 
 
+def test_auto_lanes_small_float32_batches_stay_under_512_bytes():
+    """Small float32 batches get the 64-lane pool (its complex64 repulsion is 512 bytes); others the wide one."""
+    wide = auto_lanes(12, Options())
+    assert auto_lanes(12, Options(), jnp.float32, 50) == 64
+    assert auto_lanes(12, Options(), jnp.float32, 1024) == 64
+    assert auto_lanes(12, Options(), jnp.float32, 1025) == wide
+    assert auto_lanes(12, Options(), jnp.float64, 50) == wide
+    assert auto_lanes(12, Options(), jnp.float32) == wide  # runs unknown
+    vec = Options(obstacle_loop="vectorized")
+    assert auto_lanes(12, vec, jnp.float32, 50) == auto_lanes(12, vec)
+    starts, params, env = _problem(100, jnp.float32, seed=11)
+    res, stats = stats_jit(starts, params, env, OPTS, devices=tuple(jax.devices()[:1]))
+    assert np.asarray(stats.lanes).tolist() == [[64, 16]]
+    ref = batch_jit(starts, params, env, OPTS, engine="vmap")
+    _assert_equal(res, ref, ("status", "steps"))
+
+
 def test_scan_loop_kind_uses_vmap():
     starts, params, env = _problem(6, jnp.float64, seed=10)
     opts = Options(max_steps=60, trap_window=40, loop="scan")

@@ -113,7 +113,8 @@ def plan_batch(
         ``options.record``, or a loop kind other than ``"while"``
         (``Options.loop``, for reverse mode), it uses ``"vmap"``.
       lanes: pool width per device (``"pool"`` only; capped at the runs per
-        device); None: chosen from the obstacle count, see :func:`auto_lanes`.
+        device); None: chosen from the obstacle count, the dtype and the runs
+        per device, see :func:`auto_lanes`.
       segment: steps between refills (``"pool"`` only); None: from
         ``options.max_steps``, see :func:`auto_segment`.
       devices: devices to split the batch over; None: all of ``jax.devices()``
@@ -164,17 +165,25 @@ def plan_batch_stats(
         raise ValueError(f"engine must be one of {'|'.join(literal_values(Engine))}, got {engine!r}")
     b = _check(starts, params, env)
     n_obs = jnp.shape(env.obstacles)[-2]
-    lanes = auto_lanes(n_obs, options) if lanes is None else int(lanes)
-    segment = auto_segment(options.max_steps) if segment is None else int(segment)
-    if lanes < 1 or segment < 1:
-        raise ValueError("lanes and segment must be positive")
     devs = tuple(jax.devices()) if devices is None else tuple(devices)
     if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
         devs = devs[:1]
+    if lanes is None:
+        lanes = auto_lanes(n_obs, options, _run_dtype(starts), -(-b // max(len(devs), 1)))
+    lanes = int(lanes)
+    segment = auto_segment(options.max_steps) if segment is None else int(segment)
+    if lanes < 1 or segment < 1:
+        raise ValueError("lanes and segment must be positive")
     valid = b if valid is None else valid
     # a host int32 (no eager conversion program to compile), or the traced value inside a user's jit
     valid = jnp.asarray(valid, jnp.int32) if isinstance(valid, jax.core.Tracer) else np.int32(valid)
     return _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules)
+
+
+def _run_dtype(starts):
+    """The float dtype a batch runs in (``types.as_dtype``'s rule): ``starts``' own, else JAX's default float."""
+    dtype = jnp.result_type(starts)
+    return dtype if jnp.issubdtype(dtype, jnp.floating) else jnp.zeros(()).dtype
 
 
 @functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))

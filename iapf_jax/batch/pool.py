@@ -28,6 +28,14 @@ from ..types import Array, Env, Options, Params, Result, Status
 # reduction fusions), so it takes 1536 // N lanes below 32 obstacles, and 512 lanes
 # from 32 on.
 _UNROLLED_LANES = 1024
+# Small float32 batches take 64 lanes. XLA:CPU runs a loop body in the calling thread only while every
+# buffer it touches is at most 512 bytes (a constant of its ThunkExecutor); above, it hands the kernels to
+# its thread pool, a fixed cost of about 1-2 us per step of the batch. The carried complex64 repulsion of 64
+# lanes is 512 bytes. Measured (docs/performance.md): from 100 to 2,048 runs (up to 1,024 per device) the
+# 64-lane pool ran at 1.0-1.9x the batch-wide one; at 10^5 runs the 1,024-lane pool is 10-20% faster. In
+# float64 (32 lanes) the difference was within this machine's noise, so it keeps the wide pool.
+_SEQUENTIAL_LANES = {"float32": 64}
+_SMALL_RUNS_PER_DEVICE = 1024
 _POOL_ELEMENTS = 1536
 _MAX_LANES = 512
 # Steps between refills. A finished lane idles for the rest of its segment (about
@@ -52,9 +60,16 @@ def auto_segment(max_steps: int) -> int:
     return int(min(_SEGMENT_MAX, max(_SEGMENT_MIN, 2 ** round(math.log2(math.sqrt(5 * max_steps))))))
 
 
-def auto_lanes(n_obstacles: int, options: Options) -> int:
-    """The default pool width per device for ``n_obstacles`` obstacles (measured; see above)."""
+def auto_lanes(n_obstacles: int, options: Options, dtype=None, runs_per_device: int | None = None) -> int:
+    """The default pool width per device for ``n_obstacles`` obstacles (measured; see above).
+
+    With the run ``dtype`` and the ``runs_per_device`` given, a small float32
+    batch (at most 1,024 runs per device, obstacle loop unrolled) gets 64 lanes.
+    """
     if pot.unrolls(n_obstacles, options.obstacle_loop):
+        small = runs_per_device is not None and runs_per_device <= _SMALL_RUNS_PER_DEVICE
+        if small and dtype is not None and str(jnp.dtype(dtype)) in _SEQUENTIAL_LANES:
+            return _SEQUENTIAL_LANES[str(jnp.dtype(dtype))]
         return _UNROLLED_LANES
     if n_obstacles >= 32:
         return _MAX_LANES
