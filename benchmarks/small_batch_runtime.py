@@ -41,7 +41,12 @@ from iapf_jax import Options, Result, plan_batch  # noqa: E402
 
 
 def per_call_s(fn, fill_s: float = 0.2, repeats: int = 7) -> float:
-    """Median seconds per call of ``fn`` (blocked), over ``repeats`` samples of about ``fill_s`` each."""
+    """Median seconds per call of ``fn`` over ``repeats`` samples of about ``fill_s`` each.
+
+    Every call is blocked on, unlike ``harness.measure(calls=)`` (one block per
+    sample), so that asynchronous dispatch cannot overlap one call's fixed
+    cost with the next call's run: the fixed cost per call is what is measured.
+    """
     jax.block_until_ready(fn())
     t = time.perf_counter()
     jax.block_until_ready(fn())

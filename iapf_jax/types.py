@@ -430,13 +430,19 @@ class Result(NamedTuple):
     forces: Optional[Array] = None
 
 
+def run_dtype(start):
+    """The float dtype a run from ``start`` runs in: ``start``'s own, else JAX's default float (no conversion)."""
+    dtype = jnp.result_type(start)
+    return dtype if jnp.issubdtype(dtype, jnp.floating) else jnp.zeros(()).dtype
+
+
 def as_dtype(start, params: Params, env: Env) -> tuple[Array, Params, Env]:
     """Casts ``start``, ``params`` and ``env`` to one float dtype: ``start``'s, else JAX's default float.
 
     The dtype rule of every entry point (``plan``, ``plan_batch``, metrics).
     """
     start = jnp.asarray(start)
-    dtype = start.dtype if jnp.issubdtype(start.dtype, jnp.floating) else jnp.zeros(()).dtype
+    dtype = run_dtype(start)
 
     def cast(x):
         return jnp.asarray(x, dtype)

@@ -37,6 +37,7 @@ from ..types import (
     check_env,
     check_params,
     literal_values,
+    run_dtype,
 )
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
@@ -169,7 +170,7 @@ def plan_batch_stats(
     if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs):
         devs = devs[:1]
     if lanes is None:
-        lanes = auto_lanes(n_obs, options, _run_dtype(starts), -(-b // max(len(devs), 1)))
+        lanes = auto_lanes(n_obs, options, run_dtype(starts), -(-b // max(len(devs), 1)))
     lanes = int(lanes)
     segment = auto_segment(options.max_steps) if segment is None else int(segment)
     if lanes < 1 or segment < 1:
@@ -178,12 +179,6 @@ def plan_batch_stats(
     # a host int32 (no eager conversion program to compile), or the traced value inside a user's jit
     valid = jnp.asarray(valid, jnp.int32) if isinstance(valid, jax.core.Tracer) else np.int32(valid)
     return _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules)
-
-
-def _run_dtype(starts):
-    """The float dtype a batch runs in (``types.as_dtype``'s rule): ``starts``' own, else JAX's default float."""
-    dtype = jnp.result_type(starts)
-    return dtype if jnp.issubdtype(dtype, jnp.floating) else jnp.zeros(()).dtype
 
 
 @functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))

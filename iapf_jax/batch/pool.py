@@ -68,8 +68,8 @@ def auto_lanes(n_obstacles: int, options: Options, dtype=None, runs_per_device: 
     """
     if pot.unrolls(n_obstacles, options.obstacle_loop):
         small = runs_per_device is not None and runs_per_device <= _SMALL_RUNS_PER_DEVICE
-        if small and dtype is not None and str(jnp.dtype(dtype)) in _SEQUENTIAL_LANES:
-            return _SEQUENTIAL_LANES[str(jnp.dtype(dtype))]
+        if small and dtype is not None:
+            return _SEQUENTIAL_LANES.get(str(jnp.dtype(dtype)), _UNROLLED_LANES)
         return _UNROLLED_LANES
     if n_obstacles >= 32:
         return _MAX_LANES
