@@ -26,7 +26,7 @@ from .batch.pool import batch_axes, env_axes
 from .collision import path_clearance
 from .planner import make_stepper
 from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
-from .types import Array, Env, Options, Params, Status, as_dtype
+from .types import Array, Env, Options, Params, Status, as_dtype, run_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
@@ -104,30 +104,42 @@ class PortfolioOptions:
 
 
 def _per_world(env: Env, w: int) -> bool:
-    return jnp.ndim(env.obstacles) == 3 and jnp.shape(env.obstacles)[0] == w
+    return np.ndim(env.obstacles) == 3 and np.shape(env.obstacles)[0] == w
+
+
+def _host_env(env: Env, dtype) -> Env:
+    """``env`` as NumPy arrays, its floats in ``dtype`` (the portfolio's host-side gathers are NumPy indexing,
+    not one eager JAX op per field and index)."""
+
+    def host(x, field):
+        if x is None:
+            return None
+        return np.asarray(x, bool if field == "obstacle_mask" else dtype)
+
+    return Env._make(host(x, f) for x, f in zip(env, Env._fields))
 
 
 def _repeat_env(env: Env, w: int, k: int) -> Env:
     """Each world's env repeated ``k`` times (world-major), or the shared env as it is."""
     if not _per_world(env, w):
-        if jnp.ndim(env.goal) == 2:
-            return env._replace(goal=jnp.repeat(env.goal, k, axis=0))
+        if np.ndim(env.goal) == 2:
+            return env._replace(goal=np.repeat(env.goal, k, axis=0))
         return env
-    return jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), env)
+    return jax.tree.map(lambda x: np.repeat(x, k, axis=0), env)
 
 
 def _take_env(env: Env, w: int, rows) -> Env:
     if _per_world(env, w):
         return jax.tree.map(lambda x: x[rows], env)
-    if jnp.ndim(env.goal) == 2:
+    if np.ndim(env.goal) == 2:
         return env._replace(goal=env.goal[rows])
     return env
 
 
 def _gain_sets(gains: Params, dtype) -> Params:
-    """``gains`` with every leaf a (K,) array of ``dtype`` (scalars shared by the K sets)."""
-    k = max((jnp.shape(x)[0] for x in gains if jnp.ndim(x) == 1), default=1)
-    return Params(*(jnp.broadcast_to(jnp.asarray(x, dtype), (k,)) for x in gains))
+    """``gains`` with every leaf a (K,) NumPy array of ``dtype`` (scalars shared by the K sets)."""
+    k = max((np.shape(x)[0] for x in gains if np.ndim(x) == 1), default=1)
+    return Params(*(np.broadcast_to(np.asarray(x, dtype), (k,)) for x in gains))
 
 
 def _mirror_flags(mirror, k: int) -> np.ndarray:
@@ -139,35 +151,39 @@ def _mirror_flags(mirror, k: int) -> np.ndarray:
 
 
 def _mirrored(env: Env, sy, flip) -> Env:
-    """``env`` (per run, leading axis R) with the runs ``flip`` (R,) reflected about y = ``sy`` (R,)."""
+    """``env`` (per run, leading axis R; NumPy) with the runs ``flip`` (R,) reflected about y = ``sy`` (R,)."""
 
     def reflect(y, axes):
         f = flip.reshape((-1,) + (1,) * axes)
-        return jnp.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y)
+        return np.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y).astype(y.dtype)
 
-    obstacles = env.obstacles.at[..., 1].set(reflect(env.obstacles[..., 1], 1))
-    return env._replace(goal=env.goal.at[:, 1].set(reflect(env.goal[:, 1], 0)), obstacles=obstacles)
+    obstacles = env.obstacles.copy()
+    obstacles[..., 1] = reflect(env.obstacles[..., 1], 1)
+    goal = env.goal.copy()
+    goal[:, 1] = reflect(env.goal[:, 1], 0)
+    return env._replace(goal=goal, obstacles=obstacles)
 
 
 def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, tol):
     """plan_batch of every world (W) with every gain set (K, from :func:`_gain_sets`), world-major.
 
-    Returns (result, starts, params, env, mirrored) of the W K runs: ``env`` is
-    the runs' own (per run when a set is mirrored), ``mirrored`` (W K,) bool.
+    ``starts``, ``env``, ``gains`` and ``tol`` are NumPy (:func:`_host_env`).
+    Returns (result, starts, params, env, mirrored) of the W K runs (NumPy):
+    ``env`` is the runs' own (per run when a set is mirrored), ``mirrored`` (W K,) bool.
     """
-    w, k, dtype = starts.shape[0], jnp.shape(gains.xi)[0], starts.dtype
-    runs_start = jnp.repeat(starts, k, axis=0)
-    runs_params = Params(*(jnp.tile(x, w) for x in gains))
+    w, k, dtype = starts.shape[0], np.shape(gains.xi)[0], starts.dtype
+    runs_start = np.repeat(starts, k, axis=0)
+    runs_params = Params(*(np.tile(x, w) for x in gains))
     if tol is not None:
-        runs_params = runs_params._replace(tol=jnp.repeat(jnp.broadcast_to(jnp.asarray(tol, dtype), (w,)), k))
+        runs_params = runs_params._replace(tol=np.repeat(np.broadcast_to(np.asarray(tol, dtype), (w,)), k))
     runs_env = _repeat_env(env, w, k)
     flip = np.tile(mirror, w)
     if flip.any():  # every field per run (the shared ones broadcast), then the mirrored runs' worlds reflected
         runs_env = Env._make(
-            x if x is None or ax == 0 else jnp.broadcast_to(x, (w * k,) + jnp.shape(x))
+            x if x is None or ax == 0 else np.broadcast_to(x, (w * k,) + np.shape(x))
             for x, ax in zip(runs_env, env_axes(runs_env))
         )
-        runs_env = _mirrored(runs_env, runs_start[:, 1], jnp.asarray(flip))
+        runs_env = _mirrored(runs_env, runs_start[:, 1], flip)
     res = plan_batch(runs_start, runs_params, runs_env, dataclasses.replace(options, record=False))
     return res, runs_start, runs_params, runs_env, flip
 
@@ -204,15 +220,17 @@ def plan_portfolio(
     Returns:
       a :class:`PortfolioResult` (W = 1 for a single start).
     """
-    starts = jnp.asarray(starts)
+    starts = np.asarray(jnp.asarray(starts))  # JAX's dtype rule (a float64 start is float32 without x64)
     starts = starts[None] if starts.ndim == 1 else starts
     w = starts.shape[0]
-    dtype = starts.dtype
+    dtype = run_dtype(starts)
+    starts = starts.astype(dtype, copy=False)
     if gains is None:  # the default portfolio, with its own mirror flags unless given
         gains, mirror = default_gains(dtype), default_mirror() if mirror is None else mirror
     gains = _gain_sets(gains, dtype)
-    mirror = _mirror_flags(mirror, jnp.shape(gains.xi)[0])
-    tol = None if tol is None else jnp.broadcast_to(jnp.asarray(tol, dtype), (w,))
+    mirror = _mirror_flags(mirror, np.shape(gains.xi)[0])
+    tol = None if tol is None else np.broadcast_to(np.asarray(tol, dtype), (w,))
+    env = _host_env(env, dtype)
     groups = _buckets(env, w)
     if len(groups) == 1:
         return _plan_portfolio(starts, env, gains, mirror, options, settings, tol)
@@ -251,7 +269,7 @@ _BUCKETS = (8, 16, 32, 64, 128, 256)
 def _buckets(env: Env, w: int) -> list[tuple[np.ndarray, int]]:
     """(world indices, obstacle count) per bucket of worlds (real obstacles first in every world)."""
     if not _per_world(env, w) or env.obstacle_mask is None:
-        return [(np.arange(w), int(jnp.shape(env.obstacles)[-2]))]
+        return [(np.arange(w), int(np.shape(env.obstacles)[-2]))]
     mask = np.asarray(env.obstacle_mask)
     n_max = mask.shape[1]
     if not np.all(np.sort(~mask, axis=1, kind="stable") == ~mask):  # padding not last: keep one group
@@ -263,7 +281,7 @@ def _buckets(env: Env, w: int) -> list[tuple[np.ndarray, int]]:
 
 def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> PortfolioResult:
     """plan_portfolio of one bucket of worlds."""
-    w, k = starts.shape[0], jnp.shape(gains.xi)[0]
+    w, k = starts.shape[0], np.shape(gains.xi)[0]
 
     # 1. every world with every gain set, one batch (world-major: run w * k + j)
     res, runs_start, runs_params, runs_env, flip = _run_all(starts, env, gains, mirror, options, tol)
@@ -372,7 +390,7 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     if not settings.shortcut:
         return sampled, np.full(n, size, np.int32), np.where(ok & fits, d_trav, np.inf)
     for part, pad in _chunks(np.flatnonzero(ok)):
-        out = _shortcut_many(jnp.asarray(sampled[pad]), _take_env(env, w, worlds[pad]), settings)
+        out = _shortcut_many(sampled[pad], _take_env(env, w, worlds[pad]), settings)
         got_pts, got_cnt, got_len, sc_ok = (np.asarray(x)[: len(part)] for x in out)
         # the shortcut when it worked and is no longer; else the run's own path if it fits in `size` points
         use = sc_ok & (got_len <= d_trav[part])
@@ -399,9 +417,13 @@ def score_gains(
     With ``with_steps``, returns (length, steps): steps (W, K) int are the
     moves of each run, reached or not (what the portfolio's batch pays for it).
     """
-    starts = jnp.asarray(starts)
-    gains = _gain_sets(gains, starts.dtype)
-    w, k = starts.shape[0], jnp.shape(gains.xi)[0]
+    starts = np.asarray(jnp.asarray(starts))
+    dtype = run_dtype(starts)
+    starts = starts.astype(dtype, copy=False)
+    gains = _gain_sets(gains, dtype)
+    env = _host_env(env, dtype)
+    tol = None if tol is None else np.broadcast_to(np.asarray(tol, dtype), (starts.shape[0],))
+    w, k = starts.shape[0], np.shape(gains.xi)[0]
     mirror = _mirror_flags(mirror, k)
     res, *runs = _run_all(starts, env, gains, mirror, options, tol)
     reached = np.asarray(res.status) == Status.REACHED
@@ -437,7 +459,7 @@ def _record(starts, params, env, world, flip, options: Options, size: int, n_seg
     t_pad = 1 << int(np.ceil(np.log2(traj.shape[1])))  # few shapes for the check
     traj = np.concatenate([traj, np.repeat(traj[:, -1:], t_pad - traj.shape[1], axis=1)], axis=1)
     steps, status, d_trav = (np.asarray(x) for x in _rec_finish(st, params, env, opts, devs))
-    sampled, clear = (np.asarray(x) for x in _rec_check(jnp.asarray(traj), steps + 1, world, size))
+    sampled, clear = (np.asarray(x) for x in _rec_check(traj, steps + 1, world, size))
     return sampled, steps, d_trav, (status == Status.REACHED) & (clear > 0)
 
 
