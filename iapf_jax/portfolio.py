@@ -26,7 +26,7 @@ from .batch.pool import batch_axes, env_axes
 from .collision import path_clearance
 from .planner import make_stepper
 from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
-from .types import Array, Env, Options, Params, Status, as_dtype, run_dtype
+from .types import ArrayLike, Env, Options, Params, Status, as_dtype, run_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
@@ -123,7 +123,7 @@ def _repeat_env(env: Env, w: int, k: int) -> Env:
     """Each world's env repeated ``k`` times (world-major), or the shared env as it is."""
     if not _per_world(env, w):
         if np.ndim(env.goal) == 2:
-            return env._replace(goal=np.repeat(env.goal, k, axis=0))
+            return Env._make((np.repeat(env.goal, k, axis=0), *env[1:]))
         return env
     return jax.tree.map(lambda x: np.repeat(x, k, axis=0), env)
 
@@ -139,7 +139,7 @@ def _take_env(env: Env, w: int, rows) -> Env:
 def _gain_sets(gains: Params, dtype) -> Params:
     """``gains`` with every leaf a (K,) NumPy array of ``dtype`` (scalars shared by the K sets)."""
     k = max((np.shape(x)[0] for x in gains if np.ndim(x) == 1), default=1)
-    return Params(*(np.broadcast_to(np.asarray(x, dtype), (k,)) for x in gains))
+    return Params._make(np.broadcast_to(np.asarray(x, dtype), (k,)) for x in gains)
 
 
 def _mirror_flags(mirror, k: int) -> np.ndarray:
@@ -173,9 +173,9 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
     """
     w, k, dtype = starts.shape[0], np.shape(gains.xi)[0], starts.dtype
     runs_start = np.repeat(starts, k, axis=0)
-    runs_params = Params(*(np.tile(x, w) for x in gains))
-    if tol is not None:
-        runs_params = runs_params._replace(tol=np.repeat(np.broadcast_to(np.asarray(tol, dtype), (w,)), k))
+    runs_params = Params._make(np.tile(x, w) for x in gains)
+    if tol is not None:  # the last field
+        runs_params = Params._make((*runs_params[:-1], np.repeat(np.broadcast_to(np.asarray(tol, dtype), (w,)), k)))
     runs_env = _repeat_env(env, w, k)
     flip = np.tile(mirror, w)
     if flip.any():  # every field per run (the shared ones broadcast), then the mirrored runs' worlds reflected
@@ -189,7 +189,7 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
 
 
 def plan_portfolio(
-    starts: Array,
+    starts: ArrayLike,
     env: Env,
     gains: Params | None = None,
     options: Options = Options(method="iapf_plus"),

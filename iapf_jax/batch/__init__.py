@@ -27,6 +27,7 @@ from ..loops import no_reverse_mode
 from ..planner import Rules, plan
 from ..types import (
     Array,
+    ArrayLike,
     Engine,
     Env,
     Options,
@@ -85,7 +86,7 @@ def _check(starts, params: Params, env: Env) -> int:
 
 
 def plan_batch(
-    starts: Array,
+    starts: ArrayLike,
     params: Params,
     env: Env,
     options: Options = Options(),
@@ -145,7 +146,7 @@ def plan_batch(
 
 
 def plan_batch_stats(
-    starts: Array,
+    starts: ArrayLike,
     params: Params,
     env: Env,
     options: Options = Options(),
