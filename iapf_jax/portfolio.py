@@ -18,7 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from .batch import plan_batch
@@ -327,7 +327,7 @@ _CHUNK = 256
 # Steps per recording call: a chunk of runs is recorded by calling one compiled segment of this
 # many steps as often as its longest run needs (known from the batch, rounded up to a power of two
 # of segments), so one program per obstacle count serves every run length.
-_RECORD_SEGMENT = 256
+_RECORD_SEGMENT = 32
 
 
 def _record_segments(steps: np.ndarray, max_steps: int) -> np.ndarray:
@@ -448,8 +448,11 @@ def _record(starts, params, env, world, flip, options: Options, size: int, n_seg
     """
     devs = _record_devices(starts.shape[0])
     opts = dataclasses.replace(options, record=False)
-    st = _rec_init(starts, params, env, opts, devs)
     parts = [starts[:, None]]
+    # placed on the devices once, as the calls below take them: every segment call reads them again
+    p_axes, e_axes = batch_axes(params, env)
+    starts, params, env = _placed(starts, 0, devs), _placed(params, p_axes, devs), _placed(env, e_axes, devs)
+    st = _rec_init(starts, params, env, opts, devs)
     for _ in range(n_seg):  # dispatched without waiting: the segment count is known
         st, ys = _rec_segment(st, params, env, opts, devs)
         parts.append(ys)
@@ -469,12 +472,30 @@ def _record_devices(lanes: int) -> tuple:
     return tuple(devs) if len(devs) > 1 and lanes % len(devs) == 0 and lanes // len(devs) >= 8 else tuple(devs[:1])
 
 
+@functools.lru_cache(maxsize=8)
+def _mesh(devs: tuple) -> Mesh:
+    return Mesh(np.array(devs), ("lanes",))
+
+
+def _placed(tree, axes, devs: tuple):
+    """``tree``'s leaves on ``devs`` as :func:`_lanes_map` reads them: axis 0 split where ``axes`` is 0,
+    the rest whole on every device (one device: there)."""
+    if len(devs) == 1:
+        return jax.tree.map(lambda x: jax.device_put(x, devs[0]), tree)
+    mesh = _mesh(devs)
+
+    def put(x, ax):
+        return x if x is None else jax.device_put(x, NamedSharding(mesh, P("lanes") if ax == 0 else P()))
+
+    return jax.tree.map(put, tree, axes, is_leaf=lambda x: x is None)
+
+
 def _lanes_map(fn, devs, args, axes):
     """``fn(*args)`` with axis 0 of the ``axes == 0`` leaves split over ``devs`` (``shard_map``,
     no communication); every output is per lane."""
     if len(devs) == 1:
         return fn(*args)
-    mesh = Mesh(np.array(devs), ("lanes",))
+    mesh = _mesh(devs)
     specs = jax.tree.map(lambda ax: P("lanes") if ax == 0 else P(), axes, is_leaf=lambda x: x is None)
     return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P("lanes"), check_vma=False)(*args)
 

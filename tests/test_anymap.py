@@ -227,7 +227,8 @@ def test_recording_makes_one_step_call_more_than_the_steps():
         assert np.all(n_seg * _RECORD_SEGMENT >= s + 1)  # a run that reaches the goal at max_steps included
         cap = -(-(max_steps + 1) // _RECORD_SEGMENT)
         assert np.all((((n_seg & (n_seg - 1)) == 0) | (n_seg == cap)) & (n_seg <= cap))
-    assert _record_segments(np.array([1024]), 1024).tolist() == [5]  # 1,025 calls: 5 segments, not 4
+    # 1,025 step calls: one segment more than 1,024 steps fill, whatever the segment length
+    assert _record_segments(np.array([1024]), 1024).tolist() == [-(-1025 // _RECORD_SEGMENT)]
 
 
 def test_portfolio_buckets_worlds_by_obstacle_count():
