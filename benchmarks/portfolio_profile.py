@@ -1,10 +1,10 @@
 """Where ``plan_portfolio``'s time goes: the batch, recording the reached runs again, shortcutting.
 
-    python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4]
+    python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4] [--precision float32]
         [--portfolio benchmarks/portfolio_train.json:K] [--out FILE.json]
 
 Plans every world of a suite (default: the training suite of
-``portfolio_train.py``, seed 7) with the default portfolio, float64, as
+``portfolio_train.py``, seed 7) with the default portfolio, float64 (``--precision float32``: as ``best_float32``), as
 ``suite_bench.py``'s ``best`` does, and times the three stages by wrapping
 them (each call ``block_until_ready``-ed): the first call (compiles) and
 ``--repeats`` warm ones. Prints the success, the length / shortest path and
@@ -44,15 +44,17 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--top", type=int, default=pf.PortfolioOptions().top)
     ap.add_argument("--portfolio", help="FILE:K, the first K sets chosen in a portfolio_train.py JSON")
+    ap.add_argument("--precision", choices=["float64", "float32"], default="float64", help="the planner's dtype")
     ap.add_argument("--out", type=Path, help="write the timings as JSON")
     args = ap.parse_args(argv)
+    dt = jnp.float64 if args.precision == "float64" else jnp.float32
     gains = mirror = None  # the default portfolio
     if args.portfolio:
         path, _, k = args.portfolio.rpartition(":")
         rows = json.loads(Path(path).read_text())["chosen"][: int(k)]
-        gains = Params(*(jnp.asarray([r[f] for r in rows], jnp.float64) for f in Params._fields))
+        gains = Params(*(jnp.asarray([r[f] for r in rows], dt) for f in Params._fields))
         mirror = np.array([r["mirror"] != 0 for r in rows])
-    meta = harness.machine_info(portfolio=args.portfolio or "default", top=args.top)
+    meta = harness.machine_info(portfolio=args.portfolio or "default", top=args.top, precision=args.precision)
     spent: dict[str, float] = {}
     calls = []
 
@@ -68,7 +70,6 @@ def main(argv=None) -> int:
     for name, attr in STAGES.items():  # the module's own names, which plan_portfolio looks up at call time
         setattr(pf, attr, timed(name, getattr(pf, attr)))
     worlds, index = read_suite(args.suite)
-    dt = jnp.float64
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
     opts = Options(method="iapf_plus", max_steps=5000)

@@ -44,7 +44,7 @@ GRID = {
     "xi": [0.21, 0.4],
     "m": [1.0, 6.0],
     "n_aux": [1.0, 3.0, 10.0],
-    "c": [0.01, 0.02, 0.05],
+    "c": [0.01, 0.02, 0.05, 0.1, 0.2],
     "r": [4.0, 1.5, 0.6],
     "eta": [2.0, 0.1],
     "mirror": [0.0, 1.0],
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--cost-weight",
         type=float,
-        default=0.01,
+        default=0.03,
         help="length ratio per world that 1,000 steps per world of work cost (0: length alone; default %(default)s)",
     )
     ap.add_argument(

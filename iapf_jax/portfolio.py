@@ -30,17 +30,17 @@ from .types import ArrayLike, Env, Options, Params, Status, as_dtype, run_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
-# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 432 candidates),
+# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 720 candidates),
 # never the evaluation suite (seed 2026): a greedy pass that weighs path length against work (each
-# 1,000 steps per world of batch and recording count as 0.01 of length ratio per world) and stops when
-# no candidate pays for itself. Three sets, all with c = 0.05: training median 1.0026 and p90 1.063 at
-# 1.9 k steps per world, against 1.0025 and 1.049 at 7.6 k for the four sets chosen on length alone
-# (docs/any-map.md).
+# 1,000 steps per world of batch and recording count as 0.03 of length ratio per world) and stops when
+# no candidate pays for itself. Three sets, all with c = 0.2: training median 1.0063 and p90 1.080 at
+# 0.71 k steps per world, against 1.0026 and 1.064 at 1.9 k for the previous default (three sets with
+# c = 0.05, weight 0.01; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.4, 2.0, 1.5, 1.0, 10.0, 1.0, 0.05, 0.01, 1.0],
-        [0.4, 0.1, 4.0, 6.0, 3.0, 1.0, 0.05, 0.01, 0.0],
-        [0.21, 0.1, 1.5, 6.0, 1.0, 1.0, 0.05, 0.01, 1.0],
+        [0.4, 2.0, 1.5, 1.0, 1.0, 1.0, 0.2, 0.01, 1.0],
+        [0.21, 0.1, 1.5, 6.0, 10.0, 1.0, 0.2, 0.01, 0.0],
+        [0.21, 0.1, 1.5, 6.0, 1.0, 1.0, 0.2, 0.01, 1.0],
     ]
 )
 
@@ -184,8 +184,23 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
             for x, ax in zip(runs_env, env_axes(runs_env))
         )
         runs_env = _mirrored(runs_env, runs_start[:, 1], flip)
-    res = plan_batch(runs_start, runs_params, runs_env, dataclasses.replace(options, record=False))
+    res = plan_batch(
+        runs_start, runs_params, runs_env, dataclasses.replace(options, record=False), devices=_batch_devices(w * k)
+    )
     return res, runs_start, runs_params, runs_env, flip
+
+
+# A portfolio batch is split over the host devices from this many runs per device. plan_batch's own
+# rule (256, measured on short E6 float32 runs) keeps most buckets on one device, but a portfolio's runs
+# are long I-APF+ runs over up to 64 obstacles: on the training suite, float64, two devices ran its
+# buckets of 75-225 runs at 1.45-1.7x one device, and 105 runs of 57 obstacles at the same speed.
+_BATCH_RUNS_PER_DEVICE = 32
+
+
+def _batch_devices(runs: int):
+    """The devices a portfolio batch of ``runs`` runs is split over (None: plan_batch's own choice)."""
+    devs = jax.devices()
+    return tuple(devs) if len(devs) > 1 and runs >= _BATCH_RUNS_PER_DEVICE * len(devs) else None
 
 
 def plan_portfolio(
