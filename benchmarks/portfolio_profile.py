@@ -4,8 +4,9 @@
         [--portfolio benchmarks/portfolio_train.json:K] [--out FILE.json]
 
 Plans every world of a suite (default: the training suite of
-``portfolio_train.py``, seed 7) with the default portfolio, float64 (``--precision float32``: as ``best_float32``), as
-``suite_bench.py``'s ``best`` does, and times the three stages by wrapping
+``portfolio_train.py``, seed 7) with the default portfolio, in float64 as
+``suite_bench.py``'s ``best`` does (``--precision float32``: as its
+``best_float32``), and times the three stages by wrapping
 them (each call ``block_until_ready``-ed): the first call (compiles) and
 ``--repeats`` warm ones. Prints the success, the length / shortest path and
 the plans/s of the last call. ``--portfolio FILE:K`` times the first K sets

@@ -83,7 +83,7 @@ def work(ratio: np.ndarray, steps: np.ndarray) -> np.ndarray:
 
     Approximate: recording is counted where the candidate gave a collision-free
     path (finite ratio), though a reached run whose path collides is recorded
-    too, and recording rounds a run up to 256-step segments.
+    too, and recording rounds a run up to 32-step segments.
     """
     return (steps * (1.0 + np.isfinite(ratio))).mean(0) / 1000.0
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +34,7 @@ from .types import ArrayLike, Env, Options, Params, Status, as_dtype, run_dtype
 # never the evaluation suite (seed 2026): a greedy pass that weighs path length against work (each
 # 1,000 steps per world of batch and recording count as 0.03 of length ratio per world) and stops when
 # no candidate pays for itself. Three sets, all with c = 0.2: training median 1.0063 and p90 1.080 at
-# 0.71 k steps per world, against 1.0026 and 1.064 at 1.9 k for the previous default (three sets with
+# 0.71 k steps per world, against 1.0026 and 1.063 at 1.9 k for the previous default (three sets with
 # c = 0.05, weight 0.01; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
@@ -107,37 +107,43 @@ def _per_world(env: Env, w: int) -> bool:
     return np.ndim(env.obstacles) == 3 and np.shape(env.obstacles)[0] == w
 
 
-def _host_env(env: Env, dtype) -> Env:
-    """``env`` as NumPy arrays, its floats in ``dtype`` (the portfolio's host-side gathers are NumPy indexing,
-    not one eager JAX op per field and index)."""
+def _host_inputs(starts: np.ndarray, env: Env, gains, tol) -> tuple[np.ndarray, Any, Params, Any]:
+    """(starts (W, 2), env, gains (K,) each, tol (W,) or None) as NumPy arrays, every float in the dtype a
+    run from ``starts`` runs in (``types.run_dtype``; JAX's: float64 is float32 without x64).
+
+    The portfolio's host-side gathers, repeats and reflections are then NumPy
+    indexing, not one eager JAX op per field and index.
+    """
+    dtype = run_dtype(starts)
 
     def host(x, field):
         if x is None:
             return None
         return np.asarray(x, bool if field == "obstacle_mask" else dtype)
 
-    return Env._make(host(x, f) for x, f in zip(env, Env._fields))
+    env = Env._make(host(x, f) for x, f in zip(env, Env._fields))
+    tol = None if tol is None else np.broadcast_to(np.asarray(tol, dtype), (starts.shape[0],))
+    return starts.astype(dtype, copy=False), env, _gain_sets(gains, dtype), tol
 
 
-def _repeat_env(env: Env, w: int, k: int) -> Env:
-    """Each world's env repeated ``k`` times (world-major), or the shared env as it is."""
-    if not _per_world(env, w):
-        if np.ndim(env.goal) == 2:
-            return Env._make((np.repeat(env.goal, k, axis=0), *env[1:]))
-        return env
-    return jax.tree.map(lambda x: np.repeat(x, k, axis=0), env)
+def _per_run(env: Env, fn) -> Any:  # an Env of NumPy fields
+    """``fn`` applied to the per-run fields of ``env`` (leading axis; see ``env_axes``), the shared ones kept."""
+    return Env._make(x if ax is None else fn(x) for x, ax in zip(env, env_axes(env)))
 
 
-def _take_env(env: Env, w: int, rows) -> Env:
-    if _per_world(env, w):
-        return jax.tree.map(lambda x: x[rows], env)
-    if np.ndim(env.goal) == 2:
-        return env._replace(goal=env.goal[rows])
-    return env
+def _repeat_env(env: Env, w: int, k: int) -> Any:
+    """Each world's fields repeated ``k`` times (world-major); shared fields as they are."""
+    return _per_run(env, lambda x: np.repeat(x, k, axis=0))
 
 
-def _gain_sets(gains: Params, dtype) -> Params:
-    """``gains`` with every leaf a (K,) NumPy array of ``dtype`` (scalars shared by the K sets)."""
+def _take_env(env: Env, w: int, rows) -> Any:
+    """The rows ``rows`` of ``env``'s per-run fields; shared fields as they are."""
+    return _per_run(env, lambda x: x[rows])
+
+
+def _gain_sets(gains, dtype) -> Params:
+    """``gains`` (a :class:`Params`, or its fields in order) with every leaf a (K,) NumPy array of ``dtype``
+    (scalars shared by the K sets)."""
     k = max((np.shape(x)[0] for x in gains if np.ndim(x) == 1), default=1)
     return Params._make(np.broadcast_to(np.asarray(x, dtype), (k,)) for x in gains)
 
@@ -155,7 +161,7 @@ def _mirrored(env: Env, sy, flip) -> Env:
 
     def reflect(y, axes):
         f = flip.reshape((-1,) + (1,) * axes)
-        return np.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y).astype(y.dtype)
+        return np.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y)
 
     obstacles = env.obstacles.copy()
     obstacles[..., 1] = reflect(env.obstacles[..., 1], 1)
@@ -167,15 +173,16 @@ def _mirrored(env: Env, sy, flip) -> Env:
 def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, tol):
     """plan_batch of every world (W) with every gain set (K, from :func:`_gain_sets`), world-major.
 
-    ``starts``, ``env``, ``gains`` and ``tol`` are NumPy (:func:`_host_env`).
-    Returns (result, starts, params, env, mirrored) of the W K runs (NumPy):
-    ``env`` is the runs' own (per run when a set is mirrored), ``mirrored`` (W K,) bool.
+    ``starts``, ``env``, ``gains`` and ``tol`` are NumPy (:func:`_host_inputs`).
+    Returns (result, starts, params, env, mirrored) of the W K runs: ``result``
+    is plan_batch's; the rest NumPy, ``env`` the runs' own (per run when a set
+    is mirrored), ``mirrored`` (W K,) bool.
     """
-    w, k, dtype = starts.shape[0], np.shape(gains.xi)[0], starts.dtype
+    w, k = starts.shape[0], np.shape(gains.xi)[0]
     runs_start = np.repeat(starts, k, axis=0)
     runs_params = Params._make(np.tile(x, w) for x in gains)
-    if tol is not None:  # the last field
-        runs_params = Params._make((*runs_params[:-1], np.repeat(np.broadcast_to(np.asarray(tol, dtype), (w,)), k)))
+    if tol is not None:
+        runs_params = Params(**{**runs_params._asdict(), "tol": np.repeat(tol, k)})
     runs_env = _repeat_env(env, w, k)
     flip = np.tile(mirror, w)
     if flip.any():  # every field per run (the shared ones broadcast), then the mirrored runs' worlds reflected
@@ -190,17 +197,19 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
     return res, runs_start, runs_params, runs_env, flip
 
 
-# A portfolio batch is split over the host devices from this many runs per device. plan_batch's own
-# rule (256, measured on short E6 float32 runs) keeps most buckets on one device, but a portfolio's runs
-# are long I-APF+ runs over up to 64 obstacles: on the training suite, float64, two devices ran its
-# buckets of 75-225 runs at 1.45-1.7x one device, and 105 runs of 57 obstacles at the same speed.
+# On CPU host devices a portfolio batch is split over the devices from this many runs per device.
+# plan_batch's own rule (256, measured on short E6 float32 runs) keeps most buckets on one device, but a
+# portfolio's runs are long I-APF+ runs over up to 64 obstacles: on the training suite, float64, 2 host
+# devices on 2 cores, two devices ran its buckets of 75-225 runs 1.45-1.7x faster than one, and 105 runs
+# of 57 obstacles at the same speed. Other platforms keep plan_batch's rule (not measured there).
 _BATCH_RUNS_PER_DEVICE = 32
 
 
 def _batch_devices(runs: int):
     """The devices a portfolio batch of ``runs`` runs is split over (None: plan_batch's own choice)."""
     devs = jax.devices()
-    return tuple(devs) if len(devs) > 1 and runs >= _BATCH_RUNS_PER_DEVICE * len(devs) else None
+    split = len(devs) > 1 and devs[0].platform == "cpu" and runs >= _BATCH_RUNS_PER_DEVICE * len(devs)
+    return tuple(devs) if split else None
 
 
 def plan_portfolio(
@@ -235,17 +244,14 @@ def plan_portfolio(
     Returns:
       a :class:`PortfolioResult` (W = 1 for a single start).
     """
-    starts = np.asarray(jnp.asarray(starts))  # JAX's dtype rule (a float64 start is float32 without x64)
+    starts = np.asarray(jnp.asarray(starts))
     starts = starts[None] if starts.ndim == 1 else starts
-    w = starts.shape[0]
-    dtype = run_dtype(starts)
-    starts = starts.astype(dtype, copy=False)
+    table: Any = gains
     if gains is None:  # the default portfolio, with its own mirror flags unless given
-        gains, mirror = default_gains(dtype), default_mirror() if mirror is None else mirror
-    gains = _gain_sets(gains, dtype)
+        table, mirror = DEFAULT_PORTFOLIO[:, : len(Params._fields)].T, default_mirror() if mirror is None else mirror
+    starts, env, gains, tol = _host_inputs(starts, env, table, tol)
+    w = starts.shape[0]
     mirror = _mirror_flags(mirror, np.shape(gains.xi)[0])
-    tol = None if tol is None else np.broadcast_to(np.asarray(tol, dtype), (w,))
-    env = _host_env(env, dtype)
     groups = _buckets(env, w)
     if len(groups) == 1:
         return _plan_portfolio(starts, env, gains, mirror, options, settings, tol)
@@ -253,7 +259,7 @@ def plan_portfolio(
     # costs as much as a real one, and up to 32 the obstacle loop is unrolled, several times faster)
     parts = []
     for rows, n in groups:
-        sub = jax.tree.map(lambda x, rows=rows: x[rows], env)
+        sub = _take_env(env, w, rows)
         sub = sub._replace(
             obstacles=sub.obstacles[:, :n],
             obstacle_radius=sub.obstacle_radius[:, :n],
@@ -372,8 +378,10 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     world and its path reflected back before it is checked (in the world).
 
     The runs are recorded in chunks of runs of like step counts (``steps``, the
-    batch's; :func:`_record`), then shortcut in chunks; each compiles once per
-    obstacle count, whatever the run lengths.
+    batch's; :func:`_record`), then shortcut in chunks. The recording segment
+    and the shortcut compile once per obstacle count and chunk width, whatever
+    the run lengths; the path check once per power of two of the recorded
+    length as well.
     """
     runs_start, runs_params, runs_env, flip = runs
     n_runs = runs_start.shape[0]
@@ -432,12 +440,7 @@ def score_gains(
     With ``with_steps``, returns (length, steps): steps (W, K) int are the
     moves of each run, reached or not (what the portfolio's batch pays for it).
     """
-    starts = np.asarray(jnp.asarray(starts))
-    dtype = run_dtype(starts)
-    starts = starts.astype(dtype, copy=False)
-    gains = _gain_sets(gains, dtype)
-    env = _host_env(env, dtype)
-    tol = None if tol is None else np.broadcast_to(np.asarray(tol, dtype), (starts.shape[0],))
+    starts, env, gains, tol = _host_inputs(np.asarray(jnp.asarray(starts)), env, gains, tol)
     w, k = starts.shape[0], np.shape(gains.xi)[0]
     mirror = _mirror_flags(mirror, k)
     res, *runs = _run_all(starts, env, gains, mirror, options, tol)
@@ -464,17 +467,17 @@ def _record(starts, params, env, world, flip, options: Options, size: int, n_seg
     devs = _record_devices(starts.shape[0])
     opts = dataclasses.replace(options, record=False)
     parts = [starts[:, None]]
+    sy = starts[flip, 1]
     # placed on the devices once, as the calls below take them: every segment call reads them again
     p_axes, e_axes = batch_axes(params, env)
-    starts, params, env = _placed(starts, 0, devs), _placed(params, p_axes, devs), _placed(env, e_axes, devs)
-    st = _rec_init(starts, params, env, opts, devs)
+    placed, params, env = _placed(starts, 0, devs), _placed(params, p_axes, devs), _placed(env, e_axes, devs)
+    st = _rec_init(placed, params, env, opts, devs)
     for _ in range(n_seg):  # dispatched without waiting: the segment count is known
         st, ys = _rec_segment(st, params, env, opts, devs)
         parts.append(ys)
     traj = np.concatenate([np.asarray(x) for x in parts], axis=1)  # (L, 1 + segments * _RECORD_SEGMENT, 2), start first
-    sy = np.asarray(starts)[flip, 1]
     traj[flip, :, 1] = 2 * sy[:, None] - traj[flip, :, 1]  # mirrored runs back into their world
-    t_pad = 1 << int(np.ceil(np.log2(traj.shape[1])))  # few shapes for the check
+    t_pad = 1 << int(np.ceil(np.log2(traj.shape[1])))  # one check shape per power of two of the length
     traj = np.concatenate([traj, np.repeat(traj[:, -1:], t_pad - traj.shape[1], axis=1)], axis=1)
     steps, status, d_trav = (np.asarray(x) for x in _rec_finish(st, params, env, opts, devs))
     sampled, clear = (np.asarray(x) for x in _rec_check(traj, steps + 1, world, size))
@@ -487,6 +490,11 @@ def _record_devices(lanes: int) -> tuple:
     return tuple(devs) if len(devs) > 1 and lanes % len(devs) == 0 and lanes // len(devs) >= 8 else tuple(devs[:1])
 
 
+def _spec(ax) -> P:
+    """The lane split of a leaf whose axis (``batch_axes``) is ``ax``: axis 0 over the devices, or whole."""
+    return P("lanes") if ax == 0 else P()
+
+
 @functools.lru_cache(maxsize=8)
 def _mesh(devs: tuple) -> Mesh:
     return Mesh(np.array(devs), ("lanes",))
@@ -495,12 +503,12 @@ def _mesh(devs: tuple) -> Mesh:
 def _placed(tree, axes, devs: tuple):
     """``tree``'s leaves on ``devs`` as :func:`_lanes_map` reads them: axis 0 split where ``axes`` is 0,
     the rest whole on every device (one device: there)."""
-    if len(devs) == 1:
-        return jax.tree.map(lambda x: jax.device_put(x, devs[0]), tree)
+    if len(devs) == 1:  # uncommitted, like the batch's inputs (jax.default_device decides)
+        return jax.tree.map(jax.device_put, tree)
     mesh = _mesh(devs)
 
     def put(x, ax):
-        return x if x is None else jax.device_put(x, NamedSharding(mesh, P("lanes") if ax == 0 else P()))
+        return x if x is None else jax.device_put(x, NamedSharding(mesh, _spec(ax)))
 
     return jax.tree.map(put, tree, axes, is_leaf=lambda x: x is None)
 
@@ -511,7 +519,7 @@ def _lanes_map(fn, devs, args, axes):
     if len(devs) == 1:
         return fn(*args)
     mesh = _mesh(devs)
-    specs = jax.tree.map(lambda ax: P("lanes") if ax == 0 else P(), axes, is_leaf=lambda x: x is None)
+    specs = jax.tree.map(_spec, axes, is_leaf=lambda x: x is None)
     return jax.shard_map(fn, mesh=mesh, in_specs=specs, out_specs=P("lanes"), check_vma=False)(*args)
 
 

@@ -197,6 +197,23 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
         assert res.length[i] <= res.d_trav[i]
 
 
+def test_portfolio_split_over_two_devices_equals_one_device(worlds, monkeypatch):
+    import iapf_jax.portfolio as pf
+
+    assert len(jax.devices()) == 2  # conftest: two host devices
+    ws, starts, env = worlds
+    gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.05)))
+    monkeypatch.setattr(pf, "_BATCH_RUNS_PER_DEVICE", 10**9)
+    assert pf._batch_devices(2 * len(ws)) is None
+    one = plan_portfolio(starts, env, gains)
+    monkeypatch.setattr(pf, "_BATCH_RUNS_PER_DEVICE", 1)
+    assert pf._batch_devices(2 * len(ws)) == tuple(jax.devices())
+    two = plan_portfolio(starts, env, gains)
+    assert np.any(one.status == ia.Status.REACHED)
+    for f in pf.PortfolioResult._fields:  # float64 without FMA: the same runs, bit for bit
+        np.testing.assert_array_equal(getattr(one, f), getattr(two, f), err_msg=f)
+
+
 def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
     # coordinates on a 1/64 grid: the reflection y -> 2 y_start - y is exact, so the runs are the same runs
     w = generate_world("wall_gap", 5, 0)
@@ -220,15 +237,15 @@ def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
 def test_recording_makes_one_step_call_more_than_the_steps():
     from iapf_jax.portfolio import _RECORD_SEGMENT, _record_segments
 
-    steps = np.array([0, 1, 254, 255, 256, 511, 512, 700, 1023, 1024, 5000])
+    steps = np.array([0, 1, 30, 31, 32, 63, 64, 254, 255, 256, 511, 512, 700, 1023, 1024, 5000])
     for max_steps in (1024, 5000):
         s = np.minimum(steps, max_steps)
         n_seg = _record_segments(s, max_steps)
         assert np.all(n_seg * _RECORD_SEGMENT >= s + 1)  # a run that reaches the goal at max_steps included
         cap = -(-(max_steps + 1) // _RECORD_SEGMENT)
         assert np.all((((n_seg & (n_seg - 1)) == 0) | (n_seg == cap)) & (n_seg <= cap))
-    # 1,025 step calls: one segment more than 1,024 steps fill, whatever the segment length
-    assert _record_segments(np.array([1024]), 1024).tolist() == [-(-1025 // _RECORD_SEGMENT)]
+    assert 1024 % _RECORD_SEGMENT == 0  # then a run of 1,024 steps needs one segment more than 1,024 steps fill
+    assert _record_segments(np.array([1024]), 1024).tolist() == [1024 // _RECORD_SEGMENT + 1]
 
 
 def test_portfolio_buckets_worlds_by_obstacle_count():
@@ -276,7 +293,7 @@ def test_cli_path_needs_json_and_best_picks_its_method(capsys):
 
 
 def test_portfolio_keeps_a_short_own_path_whole(problems):
-    # 90 steps: the run's own path fits in `size` points and is kept (no shortcut); its polyline ends at the goal
+    # a short run: its own path fits in `size` points and is kept (no shortcut); its polyline ends at the goal
     p = problems[5]
     start = jnp.array([9.1, 5.6])
     res = plan_portfolio(start, p.env, settings=PortfolioOptions(shortcut=False))
