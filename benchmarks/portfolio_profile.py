@@ -17,6 +17,7 @@ compare portfolios); ``--out`` writes the timings and the machine as JSON.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -31,7 +32,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from iapf_jax import Options, Params, Status  # noqa: E402
+from iapf_jax import Params, Status  # noqa: E402
 from iapf_jax import portfolio as pf  # noqa: E402
 from iapf_jax.io.suite import read_suite  # noqa: E402
 from iapf_jax.types import stack_envs  # noqa: E402
@@ -73,7 +74,7 @@ def main(argv=None) -> int:
     worlds, index = read_suite(args.suite)
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
-    opts = Options(method="iapf_plus", max_steps=5000)
+    opts = dataclasses.replace(pf.PORTFOLIO_OPTIONS, max_steps=5000)
     settings = pf.PortfolioOptions(top=args.top)
     for rep in range(args.repeats + 1):
         spent.clear()

@@ -20,6 +20,7 @@ from the saved matrices without scoring. Prints the table and the Python literal
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import os
 import time
@@ -34,9 +35,9 @@ from harness import log, write_json  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from iapf_jax import Options, Params  # noqa: E402
+from iapf_jax import Params  # noqa: E402
 from iapf_jax.io.suite import read_suite, write_suite  # noqa: E402
-from iapf_jax.portfolio import PortfolioOptions, score_gains  # noqa: E402
+from iapf_jax.portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, score_gains  # noqa: E402
 from iapf_jax.types import stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
 
@@ -132,7 +133,7 @@ def main(argv=None) -> int:
             )
     else:
         t = time.perf_counter()
-        opts = Options(method="iapf_plus", max_steps=5000)
+        opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=5000)  # the options plan_portfolio runs with
         length, steps = score_gains(starts, env, gains, opts, PortfolioOptions(), mirror=mirror, with_steps=True)
         log(f"scored in {time.perf_counter() - t:.0f} s")
         ratio = length / index["shortest_lower"][:, None]

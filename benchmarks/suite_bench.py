@@ -54,7 +54,13 @@ from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa
 from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
-from iapf_jax.portfolio import PortfolioOptions, default_gains, default_mirror, plan_portfolio  # noqa: E402
+from iapf_jax.portfolio import (  # noqa: E402
+    PORTFOLIO_OPTIONS,
+    PortfolioOptions,
+    default_gains,
+    default_mirror,
+    plan_portfolio,
+)
 from iapf_jax.shortest import require_geometry  # noqa: E402
 from iapf_jax.types import pad_env, stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
@@ -144,16 +150,15 @@ def run_apf(worlds, method: str, params: Params, max_steps: int, repeats: int) -
 
 
 def run_portfolio(
-    worlds, gains: Params, settings: PortfolioOptions, max_steps: int, repeats: int, mirror=None, dt=jnp.float64
+    worlds, gains: Params, settings: PortfolioOptions, opts: Options, repeats: int, mirror=None, dt=jnp.float64
 ) -> Outcome:
     """plan_portfolio over every world (I-APF+): the whole pipeline timed (batch, records, shortcuts, host glue).
 
-    ``dt``: the planner's dtype (the paths are checked again in float64 either way).
+    ``opts``: the runs' options; ``dt``: the planner's dtype (the paths are checked again in float64 either way).
     """
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
     gains = Params(*(jnp.asarray(v, dt) for v in gains))
-    opts = Options(method="iapf_plus", max_steps=max_steps)
     jax.clear_caches()
     t = time.perf_counter()
     res = plan_portfolio(starts, env, gains, opts, settings, mirror=mirror)
@@ -338,10 +343,12 @@ def main(argv=None) -> int:
     outcomes["iapf_plus_e6"] = run_apf(worlds, "iapf_plus", e6, steps, repeats)
     if MODES[args.mode]["portfolio"] or args.any_map:
         one = Params(*(jnp.asarray([v]) for v in e6))
-        outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), steps, repeats)
+        plus = Options(method="iapf_plus", max_steps=steps)  # I-APF+ as the iapf_plus_e6 row runs it
+        outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), plus, repeats)
+        best = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=steps)  # what --planner best runs
         for name, dt in (("best", jnp.float64), ("best_float32", jnp.float32)):
             outcomes[name] = run_portfolio(
-                worlds, default_gains(dt), PortfolioOptions(), steps, repeats, default_mirror(), dt
+                worlds, default_gains(dt), PortfolioOptions(), best, repeats, default_mirror(), dt
             )
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))

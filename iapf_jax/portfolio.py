@@ -30,19 +30,27 @@ from .types import ArrayLike, Env, Options, Params, Status, as_dtype, run_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
 # mirror 1: the set runs in the world mirrored about the start's y (see :func:`plan_portfolio`).
-# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 720 candidates),
-# never the evaluation suite (seed 2026): a greedy pass that weighs path length against work (each
-# 1,000 steps per world of batch and recording count as 0.03 of length ratio per world) and stops when
-# no candidate pays for itself. Three sets, all with c = 0.2: training median 1.0063 and p90 1.080 at
-# 0.71 k steps per world, against 1.0026 and 1.063 at 1.9 k for the previous default (three sets with
-# c = 0.05, weight 0.01; docs/any-map.md).
+# Chosen by benchmarks/portfolio_train.py on a training suite (seed 7, 200 worlds, 720 candidates run
+# with PORTFOLIO_OPTIONS), never the evaluation suite (seed 2026): a greedy pass that weighs path length
+# against work (each 1,000 steps per world of batch and recording count as 0.03 of length ratio per
+# world) and stops when no candidate pays for itself. Three sets with c = 0.1-0.2: training median
+# 1.0055 and p90 1.072 at 0.61 k steps per world, against 1.0026 and 1.063 at 1.9 k for the previous
+# default (three sets with c = 0.05, trapped test every 100 moves, weight 0.01; docs/any-map.md).
 DEFAULT_PORTFOLIO = np.array(
     [
-        [0.4, 2.0, 1.5, 1.0, 1.0, 1.0, 0.2, 0.01, 1.0],
-        [0.21, 0.1, 1.5, 6.0, 10.0, 1.0, 0.2, 0.01, 0.0],
+        [0.4, 2.0, 0.6, 1.0, 3.0, 1.0, 0.1, 0.01, 1.0],
+        [0.21, 0.1, 1.5, 1.0, 10.0, 1.0, 0.2, 0.01, 0.0],
         [0.21, 0.1, 1.5, 6.0, 1.0, 1.0, 0.2, 0.01, 1.0],
     ]
 )
+
+
+# The runs' options of the portfolio: I-APF+ with the trapped test every 25 moves (the paper's
+# planner keeps 100). At c = 0.2 a window of 100 moves is 20 units of travel, and a trapped run spent
+# up to 100 moves before each of its 8 escapes; on the training suite the previous default's sets
+# took 279 steps per world with 25 moves against 468 with 100, at the same success and p90. The
+# default portfolio was chosen with these options (benchmarks/portfolio_train.py scores with them).
+PORTFOLIO_OPTIONS = Options(method="iapf_plus", trap_window=25)
 
 
 def default_gains(dtype=None) -> Params:
@@ -216,7 +224,7 @@ def plan_portfolio(
     starts: ArrayLike,
     env: Env,
     gains: Params | None = None,
-    options: Options = Options(method="iapf_plus"),
+    options: Options = PORTFOLIO_OPTIONS,
     settings: PortfolioOptions = PortfolioOptions(),
     tol=None,
     mirror=None,
@@ -235,7 +243,8 @@ def plan_portfolio(
       env: one :class:`Env` for every start, or W worlds (:func:`~iapf_jax.types.stack_envs`).
       gains: a :class:`Params` of (K,) arrays (scalars are shared); None:
         :func:`default_gains`.
-      options: the runs' options (I-APF+ by default; ``record`` is ignored).
+      options: the runs' options (:data:`PORTFOLIO_OPTIONS` by default: I-APF+, the trapped
+        test every 25 moves; ``record`` is ignored).
       settings: :class:`PortfolioOptions`.
       tol: (W,) goal tolerance per world, overriding ``gains.tol`` (None: the gains').
       mirror: (K,) bool, which sets run mirrored; None: :func:`default_mirror`
@@ -427,7 +436,7 @@ def score_gains(
     starts,
     env,
     gains: Params,
-    options: Options = Options(method="iapf_plus"),
+    options: Options = PORTFOLIO_OPTIONS,
     settings: PortfolioOptions = PortfolioOptions(),
     tol=None,
     mirror=None,

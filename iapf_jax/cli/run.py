@@ -9,6 +9,7 @@ compiles once per step limit.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import jax.numpy as jnp
@@ -18,7 +19,7 @@ from .. import plotting
 from ..collision import polyline_length
 from ..io.config import load_config
 from ..planner import plan, plan_path
-from ..portfolio import PortfolioOptions, default_gains, default_mirror, plan_portfolio
+from ..portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, default_gains, default_mirror, plan_portfolio
 from ..types import GAINS, Options, Status, pad_env, stack_envs
 from .common import (
     add_cache,
@@ -120,7 +121,7 @@ def _run_best(args, problems):
     env = stack_envs([p.env for p in problems])
     starts = jnp.stack([jnp.asarray(p.start, dtype) for p in problems])
     tol = jnp.stack([jnp.asarray(p.params.tol, dtype) for p in problems])
-    opts = Options(method="iapf_plus", max_steps=max(p.max_steps for p in problems))
+    opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=max(p.max_steps for p in problems))
     gains, mirror = default_gains(dtype), default_mirror()
     res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol, mirror=mirror)
     rows, paths = [], []
