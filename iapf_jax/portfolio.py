@@ -47,9 +47,10 @@ DEFAULT_PORTFOLIO = np.array(
 
 # The runs' options of the portfolio: I-APF+ with the trapped test every 25 moves (the paper's
 # planner keeps 100). At c = 0.2 a window of 100 moves is 20 units of travel, and a trapped run spent
-# up to 100 moves before each of its 8 escapes; on the training suite the previous default's sets
-# took 279 steps per world with 25 moves against 468 with 100, at the same success and p90. The
-# default portfolio was chosen with these options (benchmarks/portfolio_train.py scores with them).
+# up to 100 moves before each of its 8 escapes; on the training suite the three c = 0.2 sets chosen
+# with a window of 100 took 279 steps per world with 25 against 468 with 100, at the same success and
+# p90. The default portfolio was then chosen with these options (benchmarks/portfolio_train.py scores
+# with them).
 PORTFOLIO_OPTIONS = Options(method="iapf_plus", trap_window=25)
 
 
