@@ -140,12 +140,12 @@ def _per_run(env: Env, fn) -> Any:  # an Env of NumPy fields
     return Env._make(x if ax is None else fn(x) for x, ax in zip(env, env_axes(env)))
 
 
-def _repeat_env(env: Env, w: int, k: int) -> Any:
+def _repeat_env(env: Env, k: int) -> Any:
     """Each world's fields repeated ``k`` times (world-major); shared fields as they are."""
     return _per_run(env, lambda x: np.repeat(x, k, axis=0))
 
 
-def _take_env(env: Env, w: int, rows) -> Any:
+def _take_env(env: Env, rows) -> Any:
     """The rows ``rows`` of ``env``'s per-run fields; shared fields as they are."""
     return _per_run(env, lambda x: x[rows])
 
@@ -192,7 +192,7 @@ def _run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, t
     runs_params = Params._make(np.tile(x, w) for x in gains)
     if tol is not None:
         runs_params = Params(**{**runs_params._asdict(), "tol": np.repeat(tol, k)})
-    runs_env = _repeat_env(env, w, k)
+    runs_env = _repeat_env(env, k)
     flip = np.tile(mirror, w)
     if flip.any():  # every field per run (the shared ones broadcast), then the mirrored runs' worlds reflected
         runs_env = Env._make(
@@ -256,10 +256,9 @@ def plan_portfolio(
     """
     starts = np.asarray(jnp.asarray(starts))
     starts = starts[None] if starts.ndim == 1 else starts
-    table: Any = gains
     if gains is None:  # the default portfolio, with its own mirror flags unless given
-        table, mirror = DEFAULT_PORTFOLIO[:, : len(Params._fields)].T, default_mirror() if mirror is None else mirror
-    starts, env, gains, tol = _host_inputs(starts, env, table, tol)
+        gains, mirror = default_gains(run_dtype(starts)), default_mirror() if mirror is None else mirror
+    starts, env, gains, tol = _host_inputs(starts, env, gains, tol)
     w = starts.shape[0]
     mirror = _mirror_flags(mirror, np.shape(gains.xi)[0])
     groups = _buckets(env, w)
@@ -269,7 +268,7 @@ def plan_portfolio(
     # costs as much as a real one, and up to 32 the obstacle loop is unrolled, several times faster)
     parts = []
     for rows, n in groups:
-        sub = _take_env(env, w, rows)
+        sub = _take_env(env, rows)
         sub = sub._replace(
             obstacles=sub.obstacles[:, :n],
             obstacle_radius=sub.obstacle_radius[:, :n],
@@ -327,9 +326,7 @@ def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> Portf
     rows = (np.arange(w)[:, None] * k + order).reshape(-1)
     worlds = np.repeat(np.arange(w), top)
     runs = (runs_start, runs_params, runs_env, flip)
-    pts, cnt, length = _candidates(
-        runs, env, w, rows, worlds, reached.reshape(-1), steps.reshape(-1), options, settings
-    )
+    pts, cnt, length = _candidates(runs, env, rows, worlds, reached.reshape(-1), steps.reshape(-1), options, settings)
     length = length.reshape(w, top)
     n, size = rows.shape[0], settings.size
 
@@ -380,7 +377,7 @@ def _chunks(sel: np.ndarray):
         yield part, np.concatenate([part, np.repeat(part[-1:], _lanes(len(part)) - len(part))])
 
 
-def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
+def _candidates(runs, env, rows, worlds, reached, steps, options, settings):
     """(points (n, size, 2), count (n,), length (n,); inf where not a collision-free reached path) of runs ``rows``.
 
     ``runs``: (starts, params, env, mirrored) of every run, from :func:`_run_all`;
@@ -394,7 +391,6 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     length as well.
     """
     runs_start, runs_params, runs_env, flip = runs
-    n_runs = runs_start.shape[0]
     n, size = len(rows), settings.size
     dtype = np.dtype(runs_start.dtype)
     pts = np.zeros((n, size, 2), dtype)
@@ -414,8 +410,8 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
         for part, pad in _chunks(live[group == n_seg]):
             r = rows[pad]
             p_r = Params(*(x[r] for x in runs_params))
-            worlds_r = _take_env(env, w, worlds[pad])
-            out = _record(runs_start[r], p_r, _take_env(runs_env, n_runs, r), worlds_r, flip[r], options, size, n_seg)
+            worlds_r = _take_env(env, worlds[pad])
+            out = _record(runs_start[r], p_r, _take_env(runs_env, r), worlds_r, flip[r], options, size, n_seg)
             sampled[part], n_steps[part], d_trav[part], ok[part] = (x[: len(part)] for x in out)
     # a run's own path, when it has at most `size` points, is kept whole: its resampled points are all of
     # its vertices with points spread between them, so the polyline is all `size` of them
@@ -423,7 +419,7 @@ def _candidates(runs, env, w, rows, worlds, reached, steps, options, settings):
     if not settings.shortcut:
         return sampled, np.full(n, size, np.int32), np.where(ok & fits, d_trav, np.inf)
     for part, pad in _chunks(np.flatnonzero(ok)):
-        out = _shortcut_many(sampled[pad], _take_env(env, w, worlds[pad]), settings)
+        out = _shortcut_many(sampled[pad], _take_env(env, worlds[pad]), settings)
         got_pts, got_cnt, got_len, sc_ok = (np.asarray(x)[: len(part)] for x in out)
         # the shortcut when it worked and is no longer; else the run's own path if it fits in `size` points
         use = sc_ok & (got_len <= d_trav[part])
@@ -457,7 +453,7 @@ def score_gains(
     reached = np.asarray(res.status) == Status.REACHED
     rows = np.arange(w * k)
     steps = np.asarray(res.steps)
-    _, _, length = _candidates(tuple(runs), env, w, rows, rows // k, reached, steps, options, settings)
+    _, _, length = _candidates(tuple(runs), env, rows, rows // k, reached, steps, options, settings)
     return (length.reshape(w, k), steps.reshape(w, k)) if with_steps else length.reshape(w, k)
 
 
