@@ -37,7 +37,13 @@ from iapf_jax import portfolio as pf  # noqa: E402
 from iapf_jax.io.suite import read_suite  # noqa: E402
 from iapf_jax.types import stack_envs  # noqa: E402
 
-STAGES = {"batch": "plan_batch_traced", "record": "_record", "check": "_check", "shortcut": "_shortcut_many"}
+STAGES = {
+    "batch": "plan_batch_traced",
+    "record": "_record",
+    "check": "_check",
+    "shortcut": "_shortcut_many",
+    "refine": "_refine_many",
+}
 
 
 def main(argv=None) -> int:

@@ -27,7 +27,7 @@ from .batch import batch_devices, blocks_needed, host_trace, plan_batch_traced, 
 from .batch.pool import batch_axes, env_axes
 from .collision import path_is_clear
 from .planner import make_stepper
-from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, _resample, shortcut
+from .shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE, Shortcut, _resample, refine, shortcut
 from .types import ArrayLike, Env, Options, Params, Status, as_dtype, run_dtype
 
 # The default portfolio for arbitrary maps (I-APF+): rows of (xi, eta, r, m, n_aux, n_adapt, c, tol, mirror),
@@ -378,7 +378,7 @@ def _plan_portfolio(starts, env, gains, mirror, options, settings, tol) -> Portf
     rows = (np.arange(w)[:, None] * k + order).reshape(-1)
     worlds = np.repeat(np.arange(w), top)
     runs = (runs_start, runs_params, runs_env, flip, trace)
-    pts, cnt, length = _candidates(runs, env, rows, worlds, res, options, settings)
+    pts, cnt, length = _candidates(runs, env, rows, worlds, res, options, settings, groups=worlds)
     length = length.reshape(w, top)
     n, size = rows.shape[0], settings.size
 
@@ -428,7 +428,7 @@ def _chunks(sel: np.ndarray):
         yield part, np.concatenate([part, np.repeat(part[-1:], _lanes(len(part)) - len(part))])
 
 
-def _candidates(runs, env, rows, worlds, res, options, settings):
+def _candidates(runs, env, rows, worlds, res, options, settings, groups=None):
     """(points (n, size, 2), count (n,), length (n,); inf where not a collision-free reached path) of runs ``rows``.
 
     ``runs``: (starts, params, env, mirrored, trace) of every run, from
@@ -446,7 +446,13 @@ def _candidates(runs, env, rows, worlds, res, options, settings):
     a recorded run's always). A run whose own path clips a disc between two
     steps can so still give a clear shortcut. The candidate is the shortcut
     where it worked and is no longer than the run's own path; else that path
-    if it fits and is clear; else the shortcut if it worked. The resampling
+    if it fits and is clear; else the shortcut if it worked. The
+    shortcut's first pass runs for every candidate, its further passes
+    (:func:`~iapf_jax.shortcut.refine`) only for the shortest candidate of
+    each of ``groups`` ((n,) ids; None: each candidate its own group), where
+    that is a shortcut: a pass never lengthens a polyline, so it stays the
+    shortest of its group, and the other candidates keep their first pass's
+    length. The resampling
     compiles once per obstacle count, chunk width and power of two of the
     path length (the checks once more); the shortcut once per near-obstacle
     width (:func:`_near_obstacles`) and chunk width; the recording segment
@@ -509,13 +515,14 @@ def _candidates(runs, env, rows, worlds, res, options, settings):
         return np.where(own[:, None, None], sampled, 0), np.where(own, size, 0), np.where(own, d_trav, np.inf)
     sc_ok = np.zeros(n, bool)
     cand = np.flatnonzero(ok)
+    first_pass = dataclasses.replace(settings, passes=1)
     near, n_near = _near_obstacles(sampled[cand], _take_env(env, worlds[cand]), settings.margin)
     # grouped by their near obstacles, rounded up to a power of two (one compiled shape each)
     widths = np.minimum(_pow2(np.maximum(n_near, _MIN_NEAR)), near.obstacles.shape[1])
     for width in np.unique(widths).tolist():
         for part, pad in _chunks(np.flatnonzero(widths == width)):  # positions in cand
             sub = _first_slots(_take_env(near, pad), width)
-            out = _shortcut_many(sampled[cand[pad]], sub, settings, _record_devices(len(pad)))
+            out = _shortcut_many(sampled[cand[pad]], sub, first_pass, _record_devices(len(pad)))
             got_pts, got_cnt, got_len, got_ok = (np.asarray(x)[: len(part)] for x in out)
             part = cand[part]
             pts[part], cnt[part], length[part], sc_ok[part] = got_pts, got_cnt, got_len, got_ok
@@ -531,6 +538,20 @@ def _candidates(runs, env, rows, worlds, res, options, settings):
     pts[own], cnt[own], length[own] = sampled[own], size, d_trav[own]
     none = ~(better | own | sc_ok)
     pts[none], cnt[none], length[none] = 0, 0, np.inf
+    # the further passes: the shortest candidate of each group, where it is a shortcut
+    g = np.arange(n) if groups is None else np.asarray(groups)
+    by = np.lexsort((length, g))  # by group, then length (stable: the first of equal lengths, as argmin)
+    head = by[np.r_[True, g[by][1:] != g[by][:-1]]]
+    grow = head[(better | (sc_ok & ~own))[head] & np.isfinite(length[head])]
+    if settings.passes > 1 and len(grow):
+        at = np.searchsorted(cand, grow)  # positions in cand (its near obstacles and widths)
+        for width in np.unique(widths[at]).tolist():
+            for part, pad in _chunks(np.flatnonzero(widths[at] == width)):
+                sub = _first_slots(_take_env(near, at[pad]), width)
+                got = _refine_many(pts[grow[pad]], cnt[grow[pad]], sub, settings, _record_devices(len(pad)))
+                got_pts, got_cnt, got_len = (np.asarray(x)[: len(part)] for x in got)
+                part = grow[part]
+                pts[part], cnt[part], length[part] = got_pts, got_cnt, got_len
     return pts, cnt, length
 
 
@@ -752,6 +773,22 @@ def _rec_check(traj, count, env, size: int, check: bool, devs):
         return jax.vmap(one, in_axes=(0, 0, e_axes))(traj, count, env)
 
     return _lanes_map(local, devs, (traj, count, env), (0, 0, e_axes))
+
+
+@functools.partial(jax.jit, static_argnames=("settings", "devs"))
+def _refine_many(points, n_points, env, settings: PortfolioOptions, devs):
+    """:func:`~iapf_jax.shortcut.refine` of each shortcut ((size, 2) points, n_points) by
+    ``settings.passes - 1`` passes: (points, n_points, length); split over ``devs``."""
+    e_axes = env_axes(env)
+
+    def one(p, k, e):
+        sc = refine(Shortcut(p, k, jnp.zeros((), p.dtype), jnp.bool_(True)), e, settings.passes - 1, settings.margin)
+        return sc.points, sc.n_points, sc.length
+
+    def local(points, n_points, env):
+        return jax.vmap(one, in_axes=(0, 0, e_axes))(points, n_points, env)
+
+    return _lanes_map(local, devs, (points, n_points, env), (0, 0, e_axes))
 
 
 @functools.partial(jax.jit, static_argnames=("settings", "devs"))

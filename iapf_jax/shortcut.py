@@ -122,6 +122,27 @@ def _polyline(p: Array, idx: Array, k: Array) -> Array:
     return jnp.where(jnp.arange(p.shape[0], dtype=jnp.int32)[:, None] < k, v, v[k - 1])
 
 
+def _more_passes(verts: Array, k: Array, env: Env, passes: int, margin) -> tuple[Array, Array]:
+    """``passes`` more greedy passes on the polyline ``verts[:k]`` ((size, 2)): (vertices, count).
+
+    Each resamples the polyline (its corners kept) and jumps again; a pass that
+    finds no clear jump somewhere keeps the polyline it started from.
+    """
+    size = verts.shape[0]
+    for _ in range(passes):
+        p = _resample(verts, k, size)
+        idx, k_new, ok_new = _greedy(p, env, margin)
+        verts = jnp.where(ok_new, _polyline(p, idx, k_new), verts)
+        k = jnp.where(ok_new, k_new, k)
+    return verts, k
+
+
+def _length(verts: Array, k: Array) -> Array:
+    """Length of the polyline ``verts[:k]`` ((size, 2))."""
+    seg = norm2(verts[1:, 0] - verts[:-1, 0], verts[1:, 1] - verts[:-1, 1])
+    return jnp.sum(jnp.where(jnp.arange(verts.shape[0] - 1, dtype=jnp.int32) < k - 1, seg, 0.0))
+
+
 @functools.partial(jax.jit, static_argnames=("size", "passes"))
 def shortcut(
     points: Array,
@@ -143,18 +164,24 @@ def shortcut(
 
     Returns:
       a :class:`Shortcut`; when ``ok`` is False, use the input path instead.
+      ``shortcut(..., passes=a + b)`` is ``refine(shortcut(..., passes=a), env, b)``.
     """
     if passes < 1 or size < 2:  # static: raised while tracing
         raise ValueError(f"shortcut: passes must be >= 1 and size >= 2, got passes={passes}, size={size}")
     count = jnp.asarray(count, jnp.int32)
     p = _resample(points, count, size)
     idx, k, ok = _greedy(p, env, margin)
-    verts = _polyline(p, idx, k)
-    for _ in range(passes - 1):
-        p = _resample(verts, k, size)
-        idx, k_new, ok_new = _greedy(p, env, margin)
-        verts = jnp.where(ok_new, _polyline(p, idx, k_new), verts)
-        k = jnp.where(ok_new, k_new, k)
-    seg = norm2(verts[1:, 0] - verts[:-1, 0], verts[1:, 1] - verts[:-1, 1])
-    length = jnp.sum(jnp.where(jnp.arange(size - 1, dtype=jnp.int32) < k - 1, seg, 0.0))
-    return Shortcut(points=verts, n_points=k, length=length, ok=ok)
+    verts, k = _more_passes(_polyline(p, idx, k), k, env, passes - 1, margin)
+    return Shortcut(points=verts, n_points=k, length=_length(verts, k), ok=ok)
+
+
+@functools.partial(jax.jit, static_argnames=("passes",))
+def refine(sc: Shortcut, env: Env, passes: int = 1, margin: float = DEFAULT_MARGIN) -> Shortcut:
+    """``passes`` more greedy passes on a :class:`Shortcut` (its ``ok`` kept: it is the first pass's).
+
+    Never longer: each pass jumps between points of the polyline it starts from.
+    """
+    if passes < 0:  # static: raised while tracing
+        raise ValueError(f"refine: passes must be >= 0, got {passes}")
+    verts, k = _more_passes(sc.points, sc.n_points, env, passes, margin)
+    return Shortcut(points=verts, n_points=k, length=_length(verts, k), ok=sc.ok)

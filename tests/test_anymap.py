@@ -15,7 +15,7 @@ from iapf_jax.collision import path_clearance, polyline_length
 from iapf_jax.io.config import config_dir
 from iapf_jax.planner import force_terms
 from iapf_jax.portfolio import PortfolioOptions, _buckets, plan_portfolio, score_gains
-from iapf_jax.shortcut import DEFAULT_MARGIN, shortcut
+from iapf_jax.shortcut import DEFAULT_MARGIN, refine, shortcut
 from iapf_jax.worlds import generate, generate_world
 
 CFG = config_dir()
@@ -131,6 +131,18 @@ def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
         assert float(many.length[i]) == float(one.length)
 
 
+def test_more_passes_are_a_refinement_of_the_first():
+    env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float64)
+    path = jnp.asarray(_around_disc_path(60))  # fewer points than a pass's: the first pass's corners are coarse
+    whole = shortcut(path, path.shape[0], env, passes=3)
+    one = shortcut(path, path.shape[0], env, passes=1)
+    more = refine(one, env, passes=2)
+    for a, b in zip(whole, more):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert float(whole.length) < float(one.length)  # the test needs passes that change something
+    assert refine(one, env, passes=0).length == one.length
+
+
 def _greedy_all_pairs(p, env, margin):
     """The greedy pass as first written: every pair's clearance, then the jumps (NumPy)."""
     from iapf_jax.collision import _clearances
@@ -243,15 +255,18 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
     )
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in gains))
     res = plan_portfolio(starts, env, gains, settings=PortfolioOptions(top=2))
-    every = score_gains(starts, env, gains)
-    assert every.shape == (len(ws), 2)
+    every = score_gains(starts, env, gains)  # every set's path, shortcut with all passes
+    first = score_gains(starts, env, gains, settings=PortfolioOptions(passes=1))
+    assert every.shape == first.shape == (len(ws), 2)
+    assert np.all(every <= first) and np.any(every < first)  # the further passes shorten some paths
     for i, w in enumerate(ws):
         e = jax.tree.map(lambda x, i=i: x[i], env)
         if res.status[i] != ia.Status.REACHED:
             assert np.all(np.isinf(every[i]))
             continue
-        assert res.length[i] == np.min(every[i])  # the shortest of every gain set's path
-        assert res.winner[i] == int(np.argmin(every[i]))
+        # the shortest after the first pass wins, and only it gets the further passes
+        assert res.winner[i] == int(np.argmin(first[i]))
+        assert res.length[i] == pytest.approx(every[i, res.winner[i]], rel=1e-12)
         pts = res.points[i][: res.n_points[i]]
         assert pts[0].tolist() == w.start.tolist()
         assert np.hypot(*(pts[-1] - w.goal)) < 0.01
