@@ -24,7 +24,7 @@ from pathlib import Path
 
 from iapf_jax.cli.common import set_xla_flags  # noqa: E402
 
-set_xla_flags("float64", small_loops=True)  # as `iapf run --planner best` sets them (see suite_bench.py)
+set_xla_flags("float64", small_loops=True, fma=True)  # as `iapf run --planner best` sets them (see suite_bench.py)
 
 import harness  # noqa: E402  (host devices and x64 before JAX starts)
 

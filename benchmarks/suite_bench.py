@@ -25,7 +25,11 @@ p90, over successes; the shortest is the suite's lower bound, so a ratio is
 never flattering), plans/s (APF: one ``plan_batch`` call over all worlds,
 compile time apart, median of repeats; OMPL: one plan after another on one
 core). Writes the JSON rows to ``--out``, a markdown table beside it (``.md``)
-and figures to ``--figures``.
+and figures to ``--figures``. Each row runs with the XLA flags of the CLI mode
+it stands for: the APF rows with those of ``iapf run`` (float64 code without
+FMA), the portfolio rows (``iapf_plus_e6_shortcut``, ``best``, ``best_float32``)
+in a child process with those of ``iapf run --planner best`` (narrow loops as
+one kernel each, FMA kept).
 """
 
 from __future__ import annotations
@@ -33,17 +37,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import pickle
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-# The XLA flags `iapf run --planner best` sets for float64: code without FMA (the batch runs then equal
-# the recorded per-world runs bit for bit, docs/performance.md, so the checked paths are the timed runs)
-# and narrow loops as one kernel each. For the whole process, so every row runs with them (`iapf run
-# --planner paper` and `iapf sweep` do not hoist small loops; docs/any-map.md).
+# Each row runs with the XLA flags of the CLI mode it stands for. The APF rows: those of `iapf run`
+# (--planner paper) in float64, code without FMA, so the timed pool runs equal the recorded per-world runs
+# bit for bit (docs/performance.md) and the checked paths are the timed runs. The portfolio rows run in a
+# child process (--portfolio-rows) with those of `iapf run --planner best`: narrow loops as one kernel each
+# and FMA kept (its answer is its batch's own path, checked; docs/any-map.md).
 from iapf_jax.cli.common import set_xla_flags  # noqa: E402
 
-set_xla_flags("float64", small_loops=True)
+PORTFOLIO_CHILD = "--portfolio-rows" in sys.argv
+USER_XLA_FLAGS = os.environ.get("XLA_FLAGS")  # the child starts from these, not from this process's
+set_xla_flags("float64", small_loops=PORTFOLIO_CHILD, fma=PORTFOLIO_CHILD)
 
 import harness  # noqa: E402  (next: host devices and x64 before JAX starts)
 from harness import jax_runner, log, measure, write_json  # noqa: E402
@@ -191,6 +201,35 @@ def run_portfolio(
     )
 
 
+def portfolio_rows(worlds, repeats: int) -> dict[str, Outcome]:
+    """The portfolio rows (run in the child process, with `iapf run --planner best`'s XLA flags)."""
+    e6, steps = paper_params("e6")
+    one = Params(*(jnp.asarray([v]) for v in e6))
+    plus = Options(method="iapf_plus", max_steps=steps)  # I-APF+ as the iapf_plus_e6 row runs it
+    rows = {"iapf_plus_e6_shortcut": run_portfolio(worlds, one, PortfolioOptions(top=1), plus, repeats)}
+    best = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=steps)  # what --planner best runs
+    for name, dt in (("best", jnp.float64), ("best_float32", jnp.float32)):
+        rows[name] = run_portfolio(worlds, default_gains(dt), PortfolioOptions(), best, repeats, default_mirror(), dt)
+    for name, o in rows.items():
+        log(f"{name}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s)")
+    return rows
+
+
+def portfolio_child(args, argv: list[str]) -> dict:
+    """Runs :func:`portfolio_rows` in a child process of this script (its own XLA flags, set before JAX
+    starts) on the same suite; returns its rows and flags."""
+    suite = str(args.suite or f"benchmarks/out/suite-{args.mode}-s{args.seed}")
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "rows.pickle"
+        cmd = [sys.executable, str(Path(__file__).resolve()), *argv, "--suite", suite, "--portfolio-rows", str(out)]
+        log("portfolio rows in a child process (the XLA flags of `iapf run --planner best`) ...")
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        done = subprocess.run(cmd, env=env if USER_XLA_FLAGS is None else {**env, "XLA_FLAGS": USER_XLA_FLAGS})
+        if done.returncode != 0 or not out.exists():
+            sys.exit(f"suite_bench: the portfolio rows' child process failed (exit {done.returncode})")
+        return pickle.loads(out.read_bytes())
+
+
 def _check_path(res, env):
     count = res.steps + 1
     clear, length = path_clearance(res.trajectory, count, env), polyline_length(res.trajectory, count)
@@ -326,8 +365,15 @@ def main(argv=None) -> int:
     ap.add_argument("--ompl-cap", type=float, default=2.0, help="RRTConnect's most time per plan, s")
     ap.add_argument("--figures", default="benchmarks/figures", help="folder for the figures")
     ap.add_argument("--any-map", action="store_true", help="with --quick/--smoke: also the portfolio rows (minutes)")
+    ap.add_argument("--portfolio-rows", help=argparse.SUPPRESS)  # the child: write the portfolio rows here
     args = ap.parse_args(argv)
     args.mode = harness.mode_of(args)
+    if args.portfolio_rows:
+        worlds, _ = load_suite(args)
+        rows = portfolio_rows(worlds, MODES[args.mode]["repeats"])
+        Path(args.portfolio_rows).write_bytes(pickle.dumps({"rows": rows, "xla_flags": os.environ["XLA_FLAGS"]}))
+        sys.stdout.flush()
+        os._exit(0)
     require_geometry()
     if not ompl_peer.available():
         sys.exit("suite_bench: OMPL is missing: pip install -e '.[bench]'")
@@ -344,15 +390,11 @@ def main(argv=None) -> int:
         outcomes[f"iapf_{name}"] = run_apf(worlds, "iapf", p, steps, repeats)
     # the any-map planner, one part at a time (docs/any-map.md)
     outcomes["iapf_plus_e6"] = run_apf(worlds, "iapf_plus", e6, steps, repeats)
+    portfolio_flags = None
     if MODES[args.mode]["portfolio"] or args.any_map:
-        one = Params(*(jnp.asarray([v]) for v in e6))
-        plus = Options(method="iapf_plus", max_steps=steps)  # I-APF+ as the iapf_plus_e6 row runs it
-        outcomes["iapf_plus_e6_shortcut"] = run_portfolio(worlds, one, PortfolioOptions(top=1), plus, repeats)
-        best = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=steps)  # what --planner best runs
-        for name, dt in (("best", jnp.float64), ("best_float32", jnp.float32)):
-            outcomes[name] = run_portfolio(
-                worlds, default_gains(dt), PortfolioOptions(), best, repeats, default_mirror(), dt
-            )
+        child = portfolio_child(args, argv if argv is not None else sys.argv[1:])
+        outcomes.update(child["rows"])
+        portfolio_flags = child["xla_flags"]
     for k, o in outcomes.items():
         ok = np.mean(o.reached & (o.clearance > 0))
         log(f"{k}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s), success {ok:.1%}")
@@ -375,6 +417,7 @@ def main(argv=None) -> int:
         ompl_cap_s=args.ompl_cap,
         command="python benchmarks/suite_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         wall_s=round(time.perf_counter() - t_all, 1),
+        xla_flags_portfolio_rows=portfolio_flags,
         shortest_gap_max=float(np.nanmax(index["shortest_upper"] / index["shortest_lower"] - 1)),
     )
     out = Path(args.out)

@@ -180,7 +180,12 @@ def test_best_hoists_small_loops_and_keeps_the_users_backend_options(monkeypatch
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=")
     hoist_small_loops(3)
     assert os.environ["XLA_FLAGS"] == f"--xla_backend_extra_options={SMALL_LOOP_OPTION}=3"
-    for planner, hoisted in (("paper", False), ("best", True)):  # only --planner best sets it
-        monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_max_isa=AVX")
+    # only --planner best hoists them, and only it keeps FMA in float64 (the default precision)
+    for planner, best in (("paper", False), ("best", True)):
+        monkeypatch.setenv("XLA_FLAGS", "")
         assert cli.main(["run", str(tmp_path / "missing.toml"), "--planner", planner]) == 2  # flags set first
-        assert (SMALL_LOOP_OPTION in os.environ["XLA_FLAGS"]) == hoisted
+        assert (SMALL_LOOP_OPTION in os.environ["XLA_FLAGS"]) == best
+        assert ("--xla_cpu_max_isa=AVX" in os.environ["XLA_FLAGS"]) == (not best)
+    monkeypatch.setenv("XLA_FLAGS", "")
+    assert cli.main(["run", str(tmp_path / "missing.toml"), "--precision", "float32"]) == 2
+    assert "--xla_cpu_max_isa" not in os.environ["XLA_FLAGS"]  # float32 keeps FMA in either mode

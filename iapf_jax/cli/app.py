@@ -34,7 +34,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iapf`` console script; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
-        set_xla_flags(getattr(args, "precision", None), small_loops=getattr(args, "planner", None) == "best")
+        best = getattr(args, "planner", None) == "best"
+        set_xla_flags(getattr(args, "precision", None), small_loops=best, fma=best)
         if not args.no_cache and not cache_disabled():
             use_cache()
         return args.func(args)

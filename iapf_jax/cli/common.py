@@ -116,7 +116,13 @@ def hoist_small_loops(threshold: int = SMALL_LOOP_BYTES) -> None:
     os.environ["XLA_FLAGS"] = " ".join(parts)
 
 
-def set_xla_flags(precision: str | None, small_loops: bool = False) -> None:
+# With ``fma`` (``--planner best``), float64 keeps the machine's whole instruction set (FMA; AVX-512
+# here). Measured on the 1,000 evaluation worlds, 2 host devices on 2 cores, four calls in each of two
+# processes of each kind, taken in turn: a call took 0.31-0.39 s (median 0.34) against 0.38-0.46 s (median
+# 0.43) with --xla_cpu_max_isa=AVX, at the same success, median and p90 (docs/any-map.md). What it gives
+# up is the bit-for-bit equality of a run with the same run in another batch (``iapf run`` against
+# ``iapf sweep``), which no answer of ``--planner best`` rests on.
+def set_xla_flags(precision: str | None, small_loops: bool = False, fma: bool = False) -> None:
     """XLA flags, set before JAX starts its backend (no JAX computation has run yet).
 
     One host device per core, so ``plan_batch`` can split a batch over them. In
@@ -124,12 +130,14 @@ def set_xla_flags(precision: str | None, small_loops: bool = False) -> None:
     contracts a*b + c into an FMA in some vector widths and not in others, so a
     run's last bit could depend on the batch it ran in; without FMA a run in
     ``iapf sweep --precision float64`` equals the same run in ``iapf run`` bit
-    for bit (docs/performance.md). float32 work keeps FMA. With ``small_loops``
-    (``--planner best``), narrow loops compiled as one kernel each
-    (:func:`hoist_small_loops`).
+    for bit (docs/performance.md). float32 work keeps FMA, and so does float64
+    work with ``fma``. ``--planner best`` sets both ``small_loops`` (narrow
+    loops compiled as one kernel each: :func:`hoist_small_loops`) and ``fma``:
+    its answer is its batch's own path, checked segment by segment, never
+    compared with another batch's run.
     """
     _add_xla_flag("--xla_force_host_platform_device_count", str(os.cpu_count() or 1))
-    if precision == "float64":
+    if precision == "float64" and not fma:
         _add_xla_flag("--xla_cpu_max_isa", "AVX")
     if small_loops:
         hoist_small_loops()
