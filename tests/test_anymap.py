@@ -448,6 +448,20 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds,
     assert not np.any(refused.status == ia.Status.REACHED) and np.all(np.isinf(refused.length))
     assert np.all(refused.status[refused.reached.any(axis=1)] == ia.Status.COLLIDED)
     assert np.all(refused.n_points == 0) and not np.any(refused.points)
+    # every own path refused (as if each clipped a disc between two steps), the shortcuts working: a world
+    # whose answer was a shortcut keeps it, bit for bit (a shortcut does not rest on its run's own path)
+    monkeypatch.setattr(pf, "_shortcut_many", real_sc)
+    monkeypatch.setattr(pf, "_check", real_check)
+    normal = plan_portfolio(starts, env, gains)
+    monkeypatch.setattr(pf, "_check", refusing)
+    rescued = plan_portfolio(starts, env, gains)
+    size = PortfolioOptions().size
+    was_shortcut = (normal.status == ia.Status.REACHED) & (normal.n_points < size)  # an own path keeps `size`
+    assert was_shortcut.any() and np.all(rescued.status[was_shortcut] == ia.Status.REACHED)
+    for f in pf.PortfolioResult._fields:
+        np.testing.assert_array_equal(getattr(rescued, f)[was_shortcut], getattr(normal, f)[was_shortcut], err_msg=f)
+    reached = normal.status == ia.Status.REACHED
+    assert np.all(rescued.length[reached] >= normal.length[reached])  # never shorter: its candidates are fewer
 
 
 def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds, monkeypatch):
