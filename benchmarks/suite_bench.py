@@ -224,7 +224,11 @@ def portfolio_child(args, argv: list[str]) -> dict:
         cmd = [sys.executable, str(Path(__file__).resolve()), *argv, "--suite", suite, "--portfolio-rows", str(out)]
         log("portfolio rows in a child process (the XLA flags of `iapf run --planner best`) ...")
         env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-        done = subprocess.run(cmd, env=env if USER_XLA_FLAGS is None else {**env, "XLA_FLAGS": USER_XLA_FLAGS})
+        env = env if USER_XLA_FLAGS is None else {**env, "XLA_FLAGS": USER_XLA_FLAGS}
+        try:  # the full suite's portfolio rows take about 8 minutes here
+            done = subprocess.run(cmd, env=env, timeout=3 * 3600)
+        except subprocess.TimeoutExpired:
+            sys.exit("suite_bench: the portfolio rows' child process ran over 3 hours; stopped")
         if done.returncode != 0 or not out.exists():
             sys.exit(f"suite_bench: the portfolio rows' child process failed (exit {done.returncode})")
         return pickle.loads(out.read_bytes())

@@ -6,7 +6,8 @@ its runs' paths (:func:`~iapf_jax.batch.plan_batch_traced`), shortcuts the
 paths of the ``top`` shortest reached runs of each world
 (:mod:`iapf_jax.shortcut`; a run's own path, where it is the answer itself,
 is checked segment by segment: :mod:`iapf_jax.collision`) and keeps the
-shortest collision-free polyline per world. :data:`DEFAULT_PORTFOLIO` was
+shortest collision-free polyline per world (ranked after the shortcut's first
+pass; only the winner gets the further passes). :data:`DEFAULT_PORTFOLIO` was
 chosen by measurement on a training suite (``benchmarks/portfolio_train.py``;
 docs/any-map.md).
 """
@@ -105,7 +106,9 @@ class PortfolioOptions:
       top: reached runs per world shortcut (the shortest by D_trav);
         the default, 4, is at least the 3 sets of the default portfolio, so
         every reached run is, as it was trained.
-      size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`).
+      size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`); every
+        candidate gets the first pass, and only each world's shortest after it
+        the further ``passes - 1`` (:func:`iapf_jax.shortcut.refine`).
       shortcut: False keeps the runs' own paths (resampled to ``size`` points).
     """
 
@@ -114,6 +117,13 @@ class PortfolioOptions:
     passes: int = DEFAULT_PASSES
     margin: float = DEFAULT_MARGIN
     shortcut: bool = True
+
+    def __post_init__(self):
+        if self.top < 1 or self.passes < 1 or self.size < 2:
+            raise ValueError(
+                f"PortfolioOptions: top and passes must be >= 1 and size >= 2, got top={self.top}, "
+                f"passes={self.passes}, size={self.size}"
+            )
 
 
 def _per_world(env: Env, w: int) -> bool:
@@ -454,9 +464,10 @@ def _candidates(runs, env, rows, worlds, res, options, settings, groups=None):
     shortest of its group, and the other candidates keep their first pass's
     length. The resampling
     compiles once per obstacle count, chunk width and power of two of the
-    path length (the checks once more); the shortcut once per near-obstacle
-    width (:func:`_near_obstacles`) and chunk width; the recording segment
-    once per obstacle count and chunk width.
+    path length (the checks once more); the shortcut's first pass and its
+    further passes once each per near-obstacle width (:func:`_near_obstacles`)
+    and chunk width; the recording segment once per obstacle count and chunk
+    width.
     """
     runs_start, runs_params, runs_env, flip, trace = runs
     reached = np.asarray(res.status).reshape(-1) == Status.REACHED
@@ -611,7 +622,11 @@ def score_gains(
     mirror=None,
     with_steps: bool = False,
 ):
-    """(W, K) polyline length of every world with every gain set (shortcut as in :func:`plan_portfolio`).
+    """(W, K) polyline length of every world with every gain set, each shortcut with every pass.
+
+    (:func:`plan_portfolio` gives the passes after the first only to each
+    world's shortest candidate after the first; its winner's length is this
+    one's for the same gain set.)
 
     inf where the run did not reach the goal or no collision-free path came of
     it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
@@ -635,8 +650,10 @@ def _record(starts, params, env, flip, options: Options, n_seg: int):
     arrays: the paths (L, n_seg _RECORD_SEGMENT, 2), start first, reflected
     back where ``flip``, padded with the final position; steps, D_trav, and
     whether each run reached the goal. The same runs as the batch's: the step is
-    the same step, so in float64 without FMA the same bits (a run still running
-    after ``n_seg`` segments, which the caller's count rules out unless
+    the same step, so in float64 without FMA the same bits; with FMA
+    (``--planner best``) a separate program may round otherwise, and a long
+    run may then end elsewhere (its path is checked on its own; a run still
+    running after ``n_seg`` segments, which the caller's count rules out unless
     rounding differs from the batch's, is not REACHED and so not kept).
     """
     devs = _record_devices(starts.shape[0])

@@ -164,7 +164,8 @@ def shortcut(
 
     Returns:
       a :class:`Shortcut`; when ``ok`` is False, use the input path instead.
-      ``shortcut(..., passes=a + b)`` is ``refine(shortcut(..., passes=a), env, b)``.
+      ``shortcut(..., passes=a + b, margin=m)`` is
+      ``refine(shortcut(..., passes=a, margin=m), env, b, m)``.
     """
     if passes < 1 or size < 2:  # static: raised while tracing
         raise ValueError(f"shortcut: passes must be >= 1 and size >= 2, got passes={passes}, size={size}")

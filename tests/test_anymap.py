@@ -131,6 +131,12 @@ def test_shortcut_of_a_colliding_path_says_so_and_vmap_equals_one_by_one():
         assert float(many.length[i]) == float(one.length)
 
 
+def test_portfolio_options_refuse_passes_size_and_top_out_of_range():
+    for bad in (dict(passes=0), dict(size=1), dict(top=0)):
+        with pytest.raises(ValueError, match="PortfolioOptions"):
+            PortfolioOptions(**bad)
+
+
 def test_more_passes_are_a_refinement_of_the_first():
     env = ia.make_env([10.0, 0.0], [[5.0, 0.0, 1.0]], dtype=jnp.float64)
     path = jnp.asarray(_around_disc_path(60))  # fewer points than a pass's: the first pass's corners are coarse
@@ -258,7 +264,10 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
     every = score_gains(starts, env, gains)  # every set's path, shortcut with all passes
     first = score_gains(starts, env, gains, settings=PortfolioOptions(passes=1))
     assert every.shape == first.shape == (len(ws), 2)
-    assert np.all(every <= first) and np.any(every < first)  # the further passes shorten some paths
+    assert np.all(every <= first)
+    reached = res.status == ia.Status.REACHED
+    # the further passes shortened some winner (so they ran for it)
+    assert np.any(res.length[reached] < first[reached, res.winner[reached]])
     for i, w in enumerate(ws):
         e = jax.tree.map(lambda x, i=i: x[i], env)
         if res.status[i] != ia.Status.REACHED:
@@ -460,8 +469,6 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds,
     assert was_shortcut.any() and np.all(rescued.status[was_shortcut] == ia.Status.REACHED)
     for f in pf.PortfolioResult._fields:
         np.testing.assert_array_equal(getattr(rescued, f)[was_shortcut], getattr(normal, f)[was_shortcut], err_msg=f)
-    reached = normal.status == ia.Status.REACHED
-    assert np.all(rescued.length[reached] >= normal.length[reached])  # never shorter: its candidates are fewer
 
 
 def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds, monkeypatch):

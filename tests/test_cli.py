@@ -186,6 +186,7 @@ def test_best_hoists_small_loops_and_keeps_the_users_backend_options(monkeypatch
         assert cli.main(["run", str(tmp_path / "missing.toml"), "--planner", planner]) == 2  # flags set first
         assert (SMALL_LOOP_OPTION in os.environ["XLA_FLAGS"]) == best
         assert ("--xla_cpu_max_isa=AVX" in os.environ["XLA_FLAGS"]) == (not best)
-    monkeypatch.setenv("XLA_FLAGS", "")
-    assert cli.main(["run", str(tmp_path / "missing.toml"), "--precision", "float32"]) == 2
-    assert "--xla_cpu_max_isa" not in os.environ["XLA_FLAGS"]  # float32 keeps FMA in either mode
+    for planner in ("paper", "best"):
+        monkeypatch.setenv("XLA_FLAGS", "")
+        assert cli.main(["run", str(tmp_path / "missing.toml"), "--planner", planner, "--precision", "float32"]) == 2
+        assert "--xla_cpu_max_isa" not in os.environ["XLA_FLAGS"]  # float32 keeps FMA in either mode

@@ -121,7 +121,9 @@ def hoist_small_loops(threshold: int = SMALL_LOOP_BYTES) -> None:
 # processes of each kind, taken in turn: a call took 0.31-0.39 s (median 0.34) against 0.38-0.46 s (median
 # 0.43) with --xla_cpu_max_isa=AVX, at the same success, median and p90 (docs/any-map.md). What it gives
 # up is the bit-for-bit equality of a run with the same run in another batch (``iapf run`` against
-# ``iapf sweep``), which no answer of ``--planner best`` rests on.
+# ``iapf sweep``). ``--planner best`` answers with a shortcut of its batch's own path, or that path, each
+# checked segment by segment; only a run recorded again (where the trace buffer overflowed) is a second
+# program's run, and it is checked on its own.
 def set_xla_flags(precision: str | None, small_loops: bool = False, fma: bool = False) -> None:
     """XLA flags, set before JAX starts its backend (no JAX computation has run yet).
 
@@ -133,8 +135,8 @@ def set_xla_flags(precision: str | None, small_loops: bool = False, fma: bool = 
     for bit (docs/performance.md). float32 work keeps FMA, and so does float64
     work with ``fma``. ``--planner best`` sets both ``small_loops`` (narrow
     loops compiled as one kernel each: :func:`hoist_small_loops`) and ``fma``:
-    its answer is its batch's own path, checked segment by segment, never
-    compared with another batch's run.
+    its answer comes from its batch's own paths, checked segment by segment,
+    not from a comparison with another batch's run.
     """
     _add_xla_flag("--xla_force_host_platform_device_count", str(os.cpu_count() or 1))
     if precision == "float64" and not fma:
