@@ -530,13 +530,15 @@ def _candidates(runs, env, rows, worlds, res, options, settings, groups=None):
     near, n_near = _near_obstacles(sampled[cand], _take_env(env, worlds[cand]), settings.margin)
     # grouped by their near obstacles, rounded up to a power of two (one compiled shape each)
     widths = np.minimum(_pow2(np.maximum(n_near, _MIN_NEAR)), near.obstacles.shape[1])
-    for width in np.unique(widths).tolist():
-        for part, pad in _chunks(np.flatnonzero(widths == width)):  # positions in cand
-            sub = _first_slots(_take_env(near, pad), width)
-            out = _shortcut_many(sampled[cand[pad]], sub, first_pass, _record_devices(len(pad)))
-            got_pts, got_cnt, got_len, got_ok = (np.asarray(x)[: len(part)] for x in out)
-            part = cand[part]
-            pts[part], cnt[part], length[part], sc_ok[part] = got_pts, got_cnt, got_len, got_ok
+
+    def by_width(at):  # (part, part padded, their near worlds) of the candidates cand[at], chunked by width
+        for width in np.unique(widths[at]).tolist():
+            for part, pad in _chunks(at[widths[at] == width]):  # positions in cand
+                yield cand[part], cand[pad], _first_slots(_take_env(near, pad), width)
+
+    for part, pad, sub in by_width(np.arange(len(cand))):
+        out = _shortcut_many(sampled[pad], sub, first_pass, _record_devices(len(pad)))
+        pts[part], cnt[part], length[part], sc_ok[part] = (np.asarray(x)[: len(part)] for x in out)
     # the shortcut where it worked and is no longer than the run's own path; else that path if it fits in
     # `size` points and is clear (checked segment by segment now, if not yet); else the shortcut if it worked
     better = sc_ok & (length <= d_trav)
@@ -553,16 +555,11 @@ def _candidates(runs, env, rows, worlds, res, options, settings, groups=None):
     g = np.arange(n) if groups is None else np.asarray(groups)
     by = np.lexsort((length, g))  # by group, then length (stable: the first of equal lengths, as argmin)
     head = by[np.r_[True, g[by][1:] != g[by][:-1]]]
-    grow = head[(better | (sc_ok & ~own))[head] & np.isfinite(length[head])]
-    if settings.passes > 1 and len(grow):
-        at = np.searchsorted(cand, grow)  # positions in cand (its near obstacles and widths)
-        for width in np.unique(widths[at]).tolist():
-            for part, pad in _chunks(np.flatnonzero(widths[at] == width)):
-                sub = _first_slots(_take_env(near, at[pad]), width)
-                got = _refine_many(pts[grow[pad]], cnt[grow[pad]], sub, settings, _record_devices(len(pad)))
-                got_pts, got_cnt, got_len = (np.asarray(x)[: len(part)] for x in got)
-                part = grow[part]
-                pts[part], cnt[part], length[part] = got_pts, got_cnt, got_len
+    grow = head[(sc_ok & ~own)[head]]  # its answer is its shortcut (`better` ones included)
+    if settings.passes > 1:
+        for part, pad, sub in by_width(np.searchsorted(cand, grow)):  # positions in cand: cand is sorted
+            got = _refine_many(pts[pad], cnt[pad], sub, settings, _record_devices(len(pad)))
+            pts[part], cnt[part], length[part] = (np.asarray(x)[: len(part)] for x in got)
     return pts, cnt, length
 
 

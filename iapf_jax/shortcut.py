@@ -18,7 +18,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .collision import segments_clear
+from .collision import polyline_length, segments_clear
 from .potentials import norm2
 from .types import Array, Env
 
@@ -137,12 +137,6 @@ def _more_passes(verts: Array, k: Array, env: Env, passes: int, margin) -> tuple
     return verts, k
 
 
-def _length(verts: Array, k: Array) -> Array:
-    """Length of the polyline ``verts[:k]`` ((size, 2))."""
-    seg = norm2(verts[1:, 0] - verts[:-1, 0], verts[1:, 1] - verts[:-1, 1])
-    return jnp.sum(jnp.where(jnp.arange(verts.shape[0] - 1, dtype=jnp.int32) < k - 1, seg, 0.0))
-
-
 @functools.partial(jax.jit, static_argnames=("size", "passes"))
 def shortcut(
     points: Array,
@@ -173,7 +167,7 @@ def shortcut(
     p = _resample(points, count, size)
     idx, k, ok = _greedy(p, env, margin)
     verts, k = _more_passes(_polyline(p, idx, k), k, env, passes - 1, margin)
-    return Shortcut(points=verts, n_points=k, length=_length(verts, k), ok=ok)
+    return Shortcut(points=verts, n_points=k, length=polyline_length(verts, k), ok=ok)
 
 
 @functools.partial(jax.jit, static_argnames=("passes",))
@@ -185,4 +179,4 @@ def refine(sc: Shortcut, env: Env, passes: int = 1, margin: float = DEFAULT_MARG
     if passes < 0:  # static: raised while tracing
         raise ValueError(f"refine: passes must be >= 0, got {passes}")
     verts, k = _more_passes(sc.points, sc.n_points, env, passes, margin)
-    return Shortcut(points=verts, n_points=k, length=_length(verts, k), ok=sc.ok)
+    return Shortcut(points=verts, n_points=k, length=polyline_length(verts, k), ok=sc.ok)
