@@ -30,8 +30,9 @@ HERE = Path(__file__).resolve().parent
 def child(batch: int, steps: int, repeats: int) -> None:
     import time
 
-    import harness  # sets the host devices before JAX starts
     import jax
+
+    import harness  # sets the host devices before JAX starts
 
     w = harness.workload("E6", "float32", batch, steps)
     run = harness.RUNNERS["iapf_jax"](w)

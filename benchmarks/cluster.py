@@ -32,12 +32,13 @@ from pathlib import Path
 
 import numpy as np
 import psutil
-from harness import cpu_model  # beside this file; sets JAX up for the in-process part
 
 from iapf_jax import cluster
 from iapf_jax import sweep as sw
 from iapf_jax.io.config import load_config
 from iapf_jax.io.store import SweepStore, summarize_table
+
+from harness import cpu_model  # beside this file; sets JAX up for the in-process part
 
 HERE = Path(__file__).resolve().parent
 E6 = HERE.parent / "configs" / "paper" / "e6.toml"
@@ -145,13 +146,17 @@ def part_two(chunk: int, runs: int, work: Path) -> dict:
     n_chunks = -(-runs // chunk)
     with cluster.local_client(2) as client:
         threads = cluster.worker_threads(client)
-        for _ in sw.iter_chunks([problem], _spec(chunk * threads), chunk=chunk, client=client):
+        for _ in sw.iter_chunks([problem], _spec(chunk * threads), chunk=chunk, executor=cluster.DaskExecutor(client)):
             pass  # warm-up: each worker compiles
         infos: list[cluster.CallInfo] = []
         t0 = time.perf_counter()
         n = 0
         for _ch, cols in sw.iter_chunks(
-            [problem], spec, chunk=chunk, client=client, on_call=lambda ch, info: infos.append(info)
+            [problem],
+            spec,
+            chunk=chunk,
+            executor=cluster.DaskExecutor(client),
+            on_call=lambda ch, info: infos.append(info),
         ):
             n += len(cols["run"])
         wall = time.perf_counter() - t0

@@ -25,8 +25,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
-from iapf_jax import Options, checkpoint_block, load_config  # noqa: E402
+from iapf_jax import Options, load_config  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
+from iapf_jax.loops import checkpoint_block  # noqa: E402
 from iapf_jax.metrics import path_metrics  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

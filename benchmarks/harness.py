@@ -24,9 +24,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from iapf_jax.process import configure  # noqa: E402  (no JAX import: the flags go first)
+
+configure("paper", None)  # one host device per core (unless set), before JAX starts
 _FLAG = "--xla_force_host_platform_device_count"
-if _FLAG not in os.environ.get("XLA_FLAGS", ""):  # one host device per core, before JAX starts
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_FLAG}={os.cpu_count() or 1}").strip()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -34,10 +35,11 @@ import numpy as np  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # float64 rows; every array below gets an explicit dtype
 
-import peers  # noqa: E402  (beside this file: the script's folder is on sys.path)
-from machine import cpu_model  # noqa: E402,F401  (re-exported: the studies import it from here)
 from iapf_jax import Options, load_config, plan_batch  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
+
+import peers  # noqa: E402  (beside this file: the script's folder is on sys.path)
+from machine import cpu_model  # noqa: E402,F401  (re-exported: the studies import it from here)
 
 HERE = Path(__file__).resolve().parent
 CONFIGS = config_dir("paper")

@@ -12,12 +12,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness import RUNNERS, Workload, add_mode_flags, log, machine_info, measure, mode_of, workload, write_json
-
-import jax.numpy as jnp  # after harness, which sets up JAX
+import jax.numpy as jnp  # (harness, below, sets JAX up before its first computation)
 import numpy as np
 
 from iapf_jax import make_env
+
+from harness import RUNNERS, Workload, add_mode_flags, log, machine_info, measure, mode_of, workload, write_json
 
 IMPLS = ("iapf_jax", "numba_parallel")
 SIZES = {  # (obstacle counts, batch, max_steps, repeats)

@@ -22,11 +22,9 @@ import json
 import time
 from pathlib import Path
 
-from iapf_jax.cli.common import set_xla_flags  # noqa: E402
+from iapf_jax.process import configure  # noqa: E402
 
-set_xla_flags("float64", small_loops=True, fma=True)  # as `iapf run --planner best` sets them (see suite_bench.py)
-
-import harness  # noqa: E402  (host devices and x64 before JAX starts)
+configure("best", "float64")  # as `iapf run --planner best` sets them (see suite_bench.py)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -35,7 +33,9 @@ import numpy as np  # noqa: E402
 from iapf_jax import Params, Status  # noqa: E402
 from iapf_jax import portfolio as pf  # noqa: E402
 from iapf_jax.io.suite import read_suite  # noqa: E402
-from iapf_jax.types import stack_envs  # noqa: E402
+from iapf_jax.layout import stack_envs  # noqa: E402
+
+import harness  # noqa: E402  (host devices and x64 before JAX starts)
 
 STAGES = {
     "batch": "plan_batch_traced",

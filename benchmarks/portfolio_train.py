@@ -25,21 +25,21 @@ import itertools
 import time
 from pathlib import Path
 
-from iapf_jax.cli.common import set_xla_flags  # noqa: E402
+from iapf_jax.process import configure  # noqa: E402
 
-set_xla_flags("float64", small_loops=True, fma=True)  # as `iapf run --planner best` sets them (see suite_bench.py)
-
-import harness  # noqa: E402  (host devices and x64 before JAX starts)
-from harness import log, write_json  # noqa: E402
+configure("best", "float64")  # as `iapf run --planner best` sets them (see suite_bench.py)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from iapf_jax import Params  # noqa: E402
 from iapf_jax.io.suite import read_suite, write_suite  # noqa: E402
+from iapf_jax.layout import stack_envs  # noqa: E402
 from iapf_jax.portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, score_gains  # noqa: E402
-from iapf_jax.types import stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
+
+import harness  # noqa: E402  (host devices and x64 before JAX starts)
+from harness import log, write_json  # noqa: E402
 
 GRID = {
     "xi": [0.21, 0.4],

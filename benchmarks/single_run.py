@@ -15,12 +15,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from harness import HOST_DEVICES_FLAG, add_mode_flags, config, jax_runner, log, measure, mode_of, write_json
-
-import jax  # after harness, which sets up JAX
+import jax  # (harness, below, sets JAX up before its first computation)
 import jax.numpy as jnp
 
 from iapf_jax import Options, plan
+
+from harness import HOST_DEVICES_FLAG, add_mode_flags, config, jax_runner, log, measure, mode_of, write_json
 
 SIZES = {"full": 20, "quick": 20, "smoke": 3}  # timed repeats
 

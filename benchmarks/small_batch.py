@@ -18,9 +18,10 @@ import sys
 import time
 from pathlib import Path
 
-import harness
 import jax
 import numpy as np
+
+import harness
 
 BATCHES = (16, 32, 64, 100, 128, 256, 512, 1024)
 GROUPS = (("E6", "float32"), ("E6", "float64"), ("E1", "float32"), ("E1", "float64"))

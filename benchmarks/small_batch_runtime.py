@@ -28,9 +28,6 @@ import statistics
 import time
 from pathlib import Path
 
-import harness  # noqa: E402  (host devices and x64 before JAX starts)
-from harness import write_json  # noqa: E402
-
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -38,6 +35,9 @@ from jax.sharding import Mesh, NamedSharding  # noqa: E402
 from jax.sharding import PartitionSpec as P  # noqa: E402
 
 from iapf_jax import Options, Result, plan_batch  # noqa: E402
+
+import harness  # noqa: E402  (host devices and x64 before JAX starts)
+from harness import write_json  # noqa: E402
 
 
 def per_call_s(fn, fill_s: float = 0.2, repeats: int = 7) -> float:

@@ -29,14 +29,15 @@ import tempfile
 import time
 from pathlib import Path
 
-import harness  # noqa: F401  (sets the host devices before JAX starts)
 import jax
 import numpy as np
-from harness import cpu_model, workload, write_json
 
 from iapf_jax import Options
 from iapf_jax.batch import _plan_batch_stats, auto_lanes, auto_segment
 from iapf_jax.planner import Rules
+
+import harness  # noqa: F401  (sets the host devices before JAX starts)
+from harness import cpu_model, workload, write_json
 
 # The ops whose count is reported (HLO opcode -> column).
 COSTLY = {

@@ -49,24 +49,24 @@ from pathlib import Path
 # bit for bit (docs/performance.md) and the checked paths are the timed runs. The portfolio rows run in a
 # child process (--portfolio-rows) with those of `iapf run --planner best`: narrow loops as one kernel each
 # and FMA kept (its answer is its batch's own path, checked; docs/any-map.md).
-from iapf_jax.cli.common import set_xla_flags  # noqa: E402
+from iapf_jax.process import configure  # noqa: E402
 
 PORTFOLIO_CHILD = "--portfolio-rows" in sys.argv
 USER_XLA_FLAGS = os.environ.get("XLA_FLAGS")  # the child starts from these, not from this process's
-set_xla_flags("float64", small_loops=PORTFOLIO_CHILD, fma=PORTFOLIO_CHILD)
+configure("best" if PORTFOLIO_CHILD else "paper", "float64")
 
-import harness  # noqa: E402  (next: host devices and x64 before JAX starts)
-from harness import jax_runner, log, measure, write_json  # noqa: E402
+import tomllib  # noqa: E402
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-
 import ompl_peer  # noqa: E402
+
 from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa: E402
 from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
+from iapf_jax.layout import pad_env, stack_envs  # noqa: E402
 from iapf_jax.portfolio import (  # noqa: E402
     PORTFOLIO_OPTIONS,
     PortfolioOptions,
@@ -75,10 +75,10 @@ from iapf_jax.portfolio import (  # noqa: E402
     plan_portfolio,
 )
 from iapf_jax.shortest import require_geometry  # noqa: E402
-from iapf_jax.types import pad_env, stack_envs  # noqa: E402
 from iapf_jax.worlds import FAMILIES, generate  # noqa: E402
 
-import tomllib  # noqa: E402
+import harness  # noqa: E402  (next: host devices and x64 before JAX starts)
+from harness import jax_runner, log, measure, write_json  # noqa: E402
 
 MODES = {  # worlds per family, timing repeats, whether to run the portfolio rows (their compile takes minutes)
     "smoke": dict(per_family=2, repeats=1, portfolio=False),

@@ -28,15 +28,14 @@ import tempfile
 import time
 from pathlib import Path
 
-import harness
-from harness import IMPLS, RUNNERS, add_mode_flags, agreement, log, machine_info, measure, mode_of, workload
-
-import numpy as np  # after harness, which sets up JAX
-
+import numpy as np  # (harness, below, sets JAX up before its first computation)
 import obstacles
 import roofline
 import single_run
 import utilisation
+
+import harness
+from harness import IMPLS, RUNNERS, add_mode_flags, agreement, log, machine_info, measure, mode_of, workload
 
 HERE = harness.HERE
 GROUPS = (("E6", "float32"), ("E6", "float64"), ("E1", "float32"), ("E1", "float64"))

@@ -14,12 +14,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from harness import add_mode_flags, config, jax_runner, log, machine_info, measure, mode_of, write_json
-
-import jax.numpy as jnp  # after harness, which sets up JAX
+import jax.numpy as jnp  # (harness, below, sets JAX up before its first computation)
 import numpy as np
 
-from iapf_jax import Options, lane_utilisation, plan_batch_stats
+from iapf_jax import Options
+from iapf_jax.batch import lane_utilisation, plan_batch_stats
+
+from harness import add_mode_flags, config, jax_runner, log, machine_info, measure, mode_of, write_json
 
 ENGINES = ("pool", "vmap")
 SIZES = {"full": (40_000, 3000, 5), "quick": (4000, 3000, 2), "smoke": (256, 300, 1)}  # (runs, max_steps, repeats)

@@ -28,7 +28,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from iapf_jax import Options, Params, load_config  # noqa: E402
-from iapf_jax.metrics import GAINS, path_metrics  # noqa: E402
+from iapf_jax.metrics import path_metrics  # noqa: E402
+from iapf_jax.types import GAINS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

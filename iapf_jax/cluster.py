@@ -3,7 +3,8 @@
 Dask distributed is optional (the ``cluster`` extra); nothing imports it until
 a client is used. :func:`submit_all` is the driver's side: it keeps a bounded
 window of calls in flight (so the driver holds a few results at a time,
-whatever the number of calls) and yields each result as it arrives.
+whatever the number of calls) and yields each result as it arrives;
+:class:`DaskExecutor` is it as a sweep's executor (``run_sweep(..., executor=...)``).
 
 Faults, as Dask tells them apart:
 
@@ -32,6 +33,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import jax
 
+from . import process
 from ._version import __version__
 from .cache import enable_compilation_cache
 
@@ -127,22 +129,8 @@ class _ProcessState:
 _PROCESS = _ProcessState()
 
 
-def _set_xla_flag(name: str, value: str) -> None:
-    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(name + "=")]
-    os.environ["XLA_FLAGS"] = " ".join(kept + [f"{name}={value}"])
-
-
 def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def _backend_started() -> bool:
-    try:
-        from jax._src import xla_bridge  # private: whether XLA_FLAGS can still take effect
-
-        return bool(xla_bridge.backends_are_initialized())
-    except (ImportError, AttributeError):
-        return False
 
 
 def configure_worker(config: WorkerConfig) -> None:
@@ -165,11 +153,9 @@ def configure_worker(config: WorkerConfig) -> None:
         raise ClusterError(f"{where} has iapf-jax {__version__}, the driver {config.version}: install the same")
     with state.lock:
         if state.config is None:
-            started = _backend_started()
+            started = process.backend_started()
             if not started:
-                _set_xla_flag("--xla_force_host_platform_device_count", "1")
-                if config.precision == "float64":
-                    _set_xla_flag("--xla_cpu_max_isa", "AVX")
+                process.configure("worker", config.precision)
             no_fma = "--xla_cpu_max_isa=AVX" in os.environ.get("XLA_FLAGS", "").split()
             if config.precision == "float64" and started and not no_fma:
                 raise ClusterError(f"{where} started JAX before iapf-jax set it up; give float64 sweeps fresh workers")
@@ -323,6 +309,42 @@ def submit_all(
         key, why = failures[0]
         more = f" ({len(failures) - 1} more failed)" if len(failures) > 1 else ""
         raise CallFailed(f"{describe(key)} failed: {why}{more}", failures)
+
+
+@dataclasses.dataclass(frozen=True)
+class DaskExecutor:
+    """A sweep's executor on a Dask cluster: ``run_sweep(..., executor=DaskExecutor(client, cache_dir))``.
+
+    It is an :class:`iapf_jax.sweep.Executor`: the calls run through
+    :func:`submit_all`, on workers set up by :func:`configure_worker`, and
+    each result comes with its :class:`CallInfo`.
+
+    Attributes:
+      client: a ``dask.distributed.Client``.
+      cache_dir: a persistent compilation cache folder every worker can reach
+        (a worker that finds a program there skips its compile), or None.
+      window: calls in flight at most (None: :func:`submit_all`'s default, a
+        few per worker thread).
+    """
+
+    client: Any
+    cache_dir: str | os.PathLike[str] | None = None
+    window: int | None = None
+
+    def run(
+        self,
+        calls: Iterable[tuple[K, Callable, tuple]],
+        *,
+        precision: str = "float32",
+        describe: Callable[[K], str] = str,
+    ) -> Iterator[tuple[K, Any, CallInfo]]:
+        """:func:`submit_all` of ``calls`` on workers set up for ``precision``; ``(key, result, info)`` as they finish.
+
+        Raises:
+          CallFailed: after every other call is back, naming ``describe(key)`` of the first that failed.
+        """
+        config = WorkerConfig(precision=precision, cache_dir=None if self.cache_dir is None else str(self.cache_dir))
+        return submit_all(self.client, calls, config, window=self.window, describe=describe)
 
 
 @contextlib.contextmanager

@@ -20,8 +20,9 @@ import jax
 import jax.numpy as jnp
 
 from . import potentials as pot
+from .layout import check_env
 from .loops import run_loop
-from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_env, check_params
+from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_params
 
 # (F_x, F_y, F_rep,x, F_rep,y, params) -> v, the auxiliary force added to F_y (eq 19)
 AuxRule = Callable[[Array, Array, Array, Array, Params], Array]

@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from .io.atomic import atomic_path
-from .types import Status
+from .sweep.stats import aggregate as aggregate
 
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 METRIC_LABELS = {
@@ -161,41 +161,8 @@ def surfaces_figure(surfaces, titles, clip=None) -> Figure:
 
 
 # ---------------------------------------------------------------- sweeps
-
-
-def aggregate(x: np.ndarray, y: np.ndarray, status: np.ndarray, d_trav: np.ndarray, steps: np.ndarray, metric: str):
-    """Aggregates a metric over every run with the same (x, y) (all other axes pooled).
-
-    Args:
-      x, y: (R,) axis values of R runs.
-      status: (R,) status labels (or :class:`Status` codes).
-      d_trav, steps: (R,) metrics of the runs.
-      metric: ``"success"`` (fraction that reached the goal), ``"d_trav"`` (mean
-        over the reached runs; NaN where none reached) or ``"steps"`` (mean over
-        all runs).
-
-    Returns:
-      (ux (X,), uy (Y,), grid (Y, X) float64, count (Y, X) int64): NaN where no run.
-    """
-    ux, ix = np.unique(x, return_inverse=True)
-    uy, iy = np.unique(y, return_inverse=True)
-    flat = iy * len(ux) + ix
-    size = len(ux) * len(uy)
-    count = np.bincount(flat, minlength=size)
-    status = np.asarray(status)
-    reached = status == (Status.REACHED if status.dtype.kind in "iu" else Status.REACHED.label)
-    if metric == "success":
-        num, den = np.bincount(flat, reached.astype(np.float64), size), count
-    elif metric == "d_trav":
-        num = np.bincount(flat, np.where(reached, d_trav, 0.0).astype(np.float64), size)
-        den = np.bincount(flat, reached.astype(np.float64), size)
-    elif metric == "steps":
-        num, den = np.bincount(flat, steps.astype(np.float64), size), count
-    else:
-        raise ValueError(f"unknown metric {metric!r}")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        grid = np.where(den > 0, num / np.where(den > 0, den, 1), np.nan)
-    return ux, uy, grid.reshape(len(uy), len(ux)), count.reshape(len(uy), len(ux))
+# (the heatmaps draw ``aggregate``: a metric pooled by two axes, a statistic of the sweep's
+# table, kept with the others in iapf_jax.sweep.stats and importable from here as before)
 
 
 def _edges(u: np.ndarray) -> np.ndarray:

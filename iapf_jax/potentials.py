@@ -28,7 +28,7 @@ from .types import Array, Env, Params
 _MIN_DIST = 1e-6
 # Most obstacles the "auto" obstacle loop unrolls (see Options.obstacle_loop): the
 # unrolled loop's compile time grows with the count while its speed-up fades
-# (measured in docs/performance.md).
+# (measured: docs/performance.md, "What made the step fast").
 UNROLL_MAX = 32
 
 

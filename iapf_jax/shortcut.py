@@ -50,7 +50,7 @@ class Shortcut(NamedTuple):
     ok: Array
 
 
-def _resample(points: Array, count: Array, size: int) -> Array:
+def resample(points: Array, count: Array, size: int) -> Array:
     """``size`` points along the polyline ``points[:count]`` ((T, 2)), start and end exact.
 
     With ``count <= size`` every vertex is kept (exactly) and the other points
@@ -130,7 +130,7 @@ def _more_passes(verts: Array, k: Array, env: Env, passes: int, margin) -> tuple
     """
     size = verts.shape[0]
     for _ in range(passes):
-        p = _resample(verts, k, size)
+        p = resample(verts, k, size)
         idx, k_new, ok_new = _greedy(p, env, margin)
         verts = jnp.where(ok_new, _polyline(p, idx, k_new), verts)
         k = jnp.where(ok_new, k_new, k)
@@ -164,7 +164,7 @@ def shortcut(
     if passes < 1 or size < 2:  # static: raised while tracing
         raise ValueError(f"shortcut: passes must be >= 1 and size >= 2, got passes={passes}, size={size}")
     count = jnp.asarray(count, jnp.int32)
-    p = _resample(points, count, size)
+    p = resample(points, count, size)
     idx, k, ok = _greedy(p, env, margin)
     verts, k = _more_passes(_polyline(p, idx, k), k, env, passes - 1, margin)
     return Shortcut(points=verts, n_points=k, length=polyline_length(verts, k), ok=ok)

@@ -152,7 +152,7 @@ class Env(NamedTuple):
       obstacle_mask: (N,) bool, True for a real obstacle; None (the default):
         all are real. A False entry contributes exactly nothing (no repulsion,
         no clearance), so worlds of different sizes can be padded to one N
-        (:func:`pad_env`) and batched (:func:`stack_envs`).
+        (:func:`~iapf_jax.layout.pad_env`) and batched (:func:`~iapf_jax.layout.stack_envs`).
     """
 
     goal: Array
@@ -160,128 +160,6 @@ class Env(NamedTuple):
     obstacle_radius: Array
     robot_radius: Array
     obstacle_mask: Array | None = None
-
-
-def _concrete(x) -> np.ndarray | None:
-    """``x`` as a NumPy array, or None inside a trace (values cannot be checked there)."""
-    if isinstance(x, jax.core.Tracer):
-        return None
-    return np.asarray(x)
-
-
-def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=None) -> Env:
-    """Builds an :class:`Env` from array-likes, checking shapes and values.
-
-    Args:
-      goal: (2,) goal position.
-      obstacles: (N, 2) centres, or (N, 3) ``[x, y, radius]`` rows (then
-        ``obstacle_radius`` must be None); one obstacle may be given flat, as
-        (2,) or (3,); ``()`` or ``[]`` for none.
-      obstacle_radius: (N,) radii (or one radius for all), or None: the radii of
-        (N, 3) rows, else 0 (the paper's point obstacles).
-      robot_radius: scalar robot radius, >= 0.
-      dtype: float dtype; default: JAX's default float dtype.
-
-    Raises:
-      ValueError: naming the argument, its shape and what it should be.
-    """
-    dtype = dtype or jnp.zeros(()).dtype
-    obs = jnp.asarray(obstacles, dtype)
-    if obs.size == 0:
-        obs = obs.reshape(0, 2)
-    if obs.ndim == 1 and obs.shape[0] in (2, 3):
-        obs = obs[None]
-    if obs.ndim != 2 or obs.shape[1] not in (2, 3):
-        raise ValueError(
-            f"make_env: obstacles must have shape (N, 2) or (N, 3) ([x, y] or [x, y, radius] rows), got {obs.shape}"
-        )
-    n = obs.shape[0]
-    if obs.shape[1] == 3:
-        if obstacle_radius is not None:
-            raise ValueError("make_env: obstacles has [x, y, radius] rows and obstacle_radius is given too; pass one")
-        obs, radius = obs[:, :2], obs[:, 2]
-    elif obstacle_radius is None:
-        radius = jnp.zeros(n, dtype)
-    else:
-        radius = jnp.asarray(obstacle_radius, dtype)
-        if radius.ndim == 0:
-            radius = jnp.full(n, radius, dtype)
-        if radius.shape != (n,):
-            raise ValueError(f"make_env: obstacle_radius must have shape ({n},) for {n} obstacles, got {radius.shape}")
-    goal = jnp.asarray(goal, dtype)
-    if goal.shape != (2,):
-        raise ValueError(f"make_env: goal must have shape (2,), got {goal.shape}")
-    robot = jnp.asarray(robot_radius, dtype)
-    if robot.shape != ():
-        raise ValueError(f"make_env: robot_radius must be a scalar, got shape {robot.shape}")
-    for name, x in (("goal", goal), ("obstacles", obs), ("obstacle_radius", radius), ("robot_radius", robot)):
-        v = _concrete(x)
-        if v is not None and not np.all(np.isfinite(v)):
-            raise ValueError(f"make_env: {name} must be finite (in {jnp.dtype(dtype).name}), got {v.tolist()}")
-    for name, x in (("obstacle_radius", radius), ("robot_radius", robot)):
-        v = _concrete(x)
-        if v is not None and np.any(v < 0):
-            raise ValueError(f"make_env: {name} must be >= 0, got {v.tolist()}")
-    return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
-
-
-def pad_env(env: Env, n: int) -> Env:
-    """``env`` with its obstacles padded to ``n`` by entries that contribute nothing (``obstacle_mask``).
-
-    A run in the padded world is the run in ``env``, bit for bit.
-    """
-    n_obs = jnp.shape(env.obstacles)[0]
-    if n < n_obs:
-        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
-    mask = jnp.ones(n_obs, bool) if env.obstacle_mask is None else jnp.asarray(env.obstacle_mask, bool)
-    extra = n - n_obs
-    obstacles = jnp.asarray(env.obstacles)
-    return env._replace(
-        obstacles=jnp.concatenate([obstacles, jnp.zeros((extra, 2), obstacles.dtype)]),
-        obstacle_radius=jnp.concatenate([jnp.asarray(env.obstacle_radius), jnp.zeros(extra, obstacles.dtype)]),
-        obstacle_mask=jnp.concatenate([mask, jnp.zeros(extra, bool)]),
-    )
-
-
-def stack_envs(envs, n: int | None = None) -> Env:
-    """One batched :class:`Env` of B worlds, each padded to ``n`` obstacles (default: the most of any).
-
-    Returns goal (B, 2), obstacles (B, N, 2), obstacle_radius (B, N),
-    robot_radius (B,) and obstacle_mask (B, N): ``plan_batch`` plans run b in world b.
-    """
-    envs = list(envs)
-    if not envs:
-        raise ValueError("stack_envs: no worlds")
-    n = max(jnp.shape(e.obstacles)[0] for e in envs) if n is None else n
-    padded = [pad_env(e, n) for e in envs]
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
-
-
-def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
-    """ValueError unless ``env`` has the shapes of one run.
-
-    With ``batch`` (``plan_batch``), the goal may also be (batch, 2), and the
-    world may be one per run: obstacles (batch, N, 2), radii and mask (batch, N),
-    robot radius (batch,) (see :func:`stack_envs`).
-    """
-    per_run = batch is not None and jnp.ndim(env.obstacles) == 3
-    lead = (batch,) if per_run else ()
-    shape = jnp.shape(env.obstacles)
-    ok = len(shape) == 2 + len(lead) and shape[-1] == 2 and tuple(shape[: len(lead)]) == lead
-    n = shape[-2] if ok else None
-    goal_ok = ((2,),) if batch is None else ((2,), (batch, 2))
-    if jnp.shape(env.goal) not in goal_ok:
-        want = " or ".join(str(s) for s in goal_ok)
-        raise ValueError(f"{where}.goal must have shape {want}, got {jnp.shape(env.goal)}")
-    if n is None:
-        want = "(N, 2)" if batch is None else f"(N, 2) or ({batch}, N, 2)"
-        raise ValueError(f"{where}.obstacles must have shape {want}, got {shape}; build it with make_env")
-    for name in ("obstacle_radius", "obstacle_mask"):
-        x = getattr(env, name)
-        if x is not None and jnp.shape(x) != (*lead, n):
-            raise ValueError(f"{where}.{name} must have shape {(*lead, n)}, got {jnp.shape(x)}")
-    if jnp.shape(env.robot_radius) not in ((), lead):
-        raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
 
 
 def check_params(params: Params, batch: int | None = None) -> None:

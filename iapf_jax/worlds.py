@@ -20,7 +20,8 @@ from typing import Callable
 
 import numpy as np
 
-from .types import Env, make_env
+from .layout import make_env
+from .types import Env
 
 FIELD = 10.0  # the field is [0, FIELD] x [0, FIELD]
 CLEARANCE = 0.3  # least gap between the start or goal and any obstacle surface (robot radius included)
@@ -204,7 +205,7 @@ def _points(rng, start, goal, robot):
 
 for _family in (
     Family("clutter_low", "8 discs, radius 0.15-0.5, anywhere in the field", _clutter_family(8)),
-    Family("clutter_mid", "14 discs, radius 0.15-0.5 (the issue's measurement)", _clutter_family(14)),
+    Family("clutter_mid", "14 discs, radius 0.15-0.5, anywhere in the field", _clutter_family(14)),
     Family("clutter_high", "22 discs, radius 0.15-0.5", _clutter_family(22)),
     Family("wall_gap", "a wall of discs across the field with 1-2 gaps of 0.9-1.6, plus 4 discs", _wall_gap),
     Family("narrow", "a thick wall with one passage 0.3-0.6 wider than the robot, plus 3 discs", _narrow),

@@ -6,10 +6,12 @@ want float32 pass the dtype explicitly.
 
 import os
 
-# Two host devices (this machine has two cores), and float64 code without FMA, as
-# the CLI sets for float64 work (iapf_jax.cli._set_xla_flags): set before JAX
-# starts its backend.
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2 --xla_cpu_max_isa=AVX")
+from iapf_jax.process import configure  # noqa: E402  (no JAX import: the flags go first)
+
+# Two host devices (this machine has two cores), and float64 code without FMA: the
+# CLI's "paper" profile (iapf_jax.process), set before JAX starts its backend.
+if "XLA_FLAGS" not in os.environ:
+    configure("paper", "float64", host_devices=2)
 os.environ.setdefault("MPLBACKEND", "Agg")
 # The CLI caches compiled programs on disk by default; tests must not write to the home folder.
 os.environ["IAPF_NO_CACHE"] = "1"

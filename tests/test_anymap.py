@@ -13,8 +13,9 @@ from iapf_jax import cli
 from iapf_jax import potentials as pot
 from iapf_jax.collision import path_clearance, polyline_length
 from iapf_jax.io.config import config_dir
+from iapf_jax.layout import broadcast_per_run
 from iapf_jax.planner import force_terms
-from iapf_jax.portfolio import PortfolioOptions, _buckets, plan_portfolio, score_gains
+from iapf_jax.portfolio import PortfolioBatch, PortfolioOptions, Stages, plan_portfolio, score_gains
 from iapf_jax.shortcut import DEFAULT_MARGIN, refine, shortcut
 from iapf_jax.worlds import generate, generate_world
 
@@ -200,7 +201,7 @@ def _resample_by_sort(points, count: int, size: int):
 def test_resample_merge_is_the_sorted_merge_with_ties():
     """Vertices on a line at whole arc positions, fill points landing on them, a repeated vertex: the merge
     by rank puts every point where a sort of both sequences does (positions compared bit for bit)."""
-    from iapf_jax.shortcut import _resample
+    from iapf_jax.shortcut import resample as _resample
 
     line = np.c_[np.array([0.0, 1.0, 1.0, 2.0, 3.0, 4.0, 4.0, 4.0]), np.zeros(8)]  # a repeated vertex, a padded end
     ours = jax.jit(_resample, static_argnums=2)
@@ -215,7 +216,7 @@ def test_resample_merge_is_the_sorted_merge_with_ties():
 
 @pytest.mark.parametrize("length", [1, 2, 5, 64, 128, 300])
 def test_resample_keeps_every_vertex_and_spreads_the_rest(length):
-    from iapf_jax.shortcut import _resample
+    from iapf_jax.shortcut import resample as _resample
 
     rng = np.random.default_rng(length)
     pts = np.cumsum(rng.normal(size=(length, 2)), axis=0)
@@ -230,7 +231,8 @@ def test_resample_keeps_every_vertex_and_spreads_the_rest(length):
 
 
 def test_shortcut_greedy_tests_only_the_kept_vertices_and_equals_every_pair():
-    from iapf_jax.shortcut import _greedy, _resample
+    from iapf_jax.shortcut import _greedy
+    from iapf_jax.shortcut import resample as _resample
 
     for w in generate(["clutter_high", "wall_gap", "u_trap"], 2, 11):
         env = w.env(jnp.float64)
@@ -283,24 +285,23 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
         assert res.length[i] <= res.d_trav[i]
 
 
-def test_portfolio_split_over_two_devices_equals_one_device(worlds, monkeypatch):
+def test_portfolio_split_over_two_devices_equals_one_device(worlds):
     import iapf_jax.portfolio as pf
 
     assert len(jax.devices()) == 2  # conftest: two host devices
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.05)))
-    monkeypatch.setattr(pf, "_BATCH_RUNS_PER_DEVICE", 10**9)
-    assert pf._batch_devices(2 * len(ws)) is None
-    one = plan_portfolio(starts, env, gains)
-    monkeypatch.setattr(pf, "_BATCH_RUNS_PER_DEVICE", 1)
-    assert pf._batch_devices(2 * len(ws)) == tuple(jax.devices())
-    two = plan_portfolio(starts, env, gains)
+    alone, split = PortfolioBatch(runs_per_device=10**9), PortfolioBatch(runs_per_device=1)
+    assert alone.devices(2 * len(ws)) is None
+    one = plan_portfolio(starts, env, gains, batch=alone)
+    assert split.devices(2 * len(ws)) == tuple(jax.devices())
+    two = plan_portfolio(starts, env, gains, batch=split)
     assert np.any(one.status == ia.Status.REACHED)
     for f in pf.PortfolioResult._fields:  # float64 without FMA: the same runs, bit for bit
         np.testing.assert_array_equal(getattr(one, f), getattr(two, f), err_msg=f)
 
 
-def test_portfolio_records_again_the_runs_whose_trace_did_not_fit(worlds, monkeypatch):
+def test_portfolio_records_again_the_runs_whose_trace_did_not_fit(worlds):
     """A trace too small for the batch: the runs whose blocks were dropped are recorded again, and the
     result is the same, bit for bit (float64 without FMA: the same runs)."""
     import iapf_jax.portfolio as pf
@@ -308,26 +309,26 @@ def test_portfolio_records_again_the_runs_whose_trace_did_not_fit(worlds, monkey
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.05)))
     recorded = []
-    real = pf._record
-    monkeypatch.setattr(pf, "_record", lambda *a: recorded.append(a[0].shape[0]) or real(*a))
-    traced = plan_portfolio(starts, env, gains)
+    real = Stages().record
+    counting = Stages(record=lambda *a: recorded.append(a[0].shape[0]) or real(*a))
+    traced = plan_portfolio(starts, env, gains, stages=counting)
     assert recorded == []  # every path from the trace
-    monkeypatch.setattr(pf, "_TRACE_BLOCKS_PER_RUN", 1)  # room for about one block per run
-    again = plan_portfolio(starts, env, gains)
+    small = PortfolioBatch(trace_blocks_per_run=1)  # room for about one block per run
+    again = plan_portfolio(starts, env, gains, batch=small, stages=counting)
     assert sum(recorded) > 0
     assert np.any(traced.status == ia.Status.REACHED)
     for f in pf.PortfolioResult._fields:
         np.testing.assert_array_equal(getattr(traced, f), getattr(again, f), err_msg=f)
 
 
-def test_portfolio_of_many_worlds_runs_in_pieces_with_the_same_result(worlds, monkeypatch):
+def test_portfolio_of_many_worlds_runs_in_pieces_with_the_same_result(worlds):
     import iapf_jax.portfolio as pf
 
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.05)))
     whole = plan_portfolio(starts, env, gains)
-    monkeypatch.setattr(pf, "_MAX_WORLDS", 4)  # 9 worlds: calls of 4, 4 and 1
-    pieces = plan_portfolio(starts, env, gains)
+    assert [len(rows) for rows, _ in PortfolioBatch(max_worlds=4).split(env, len(ws))] == [4, 4, 1]
+    pieces = plan_portfolio(starts, env, gains, batch=PortfolioBatch(max_worlds=4))  # 9 worlds: calls of 4, 4, 1
     for f in pf.PortfolioResult._fields:
         np.testing.assert_array_equal(getattr(whole, f), getattr(pieces, f), err_msg=f)
 
@@ -353,7 +354,8 @@ def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
 
 
 def test_recording_makes_one_step_call_more_than_the_steps():
-    from iapf_jax.portfolio import _RECORD_SEGMENT, _record_segments
+    from iapf_jax.batch.record import RECORD_SEGMENT as _RECORD_SEGMENT
+    from iapf_jax.batch.record import record_segments as _record_segments
 
     steps = np.array([0, 1, 30, 31, 32, 63, 64, 254, 255, 256, 511, 512, 700, 1023, 1024, 5000])
     for max_steps in (1024, 5000):
@@ -368,9 +370,9 @@ def test_recording_makes_one_step_call_more_than_the_steps():
 
 def test_portfolio_buckets_worlds_by_obstacle_count():
     envs = [ia.make_env([10.0, 5.0], np.full((n, 3), [5.0, 5.0, 0.1]), dtype=jnp.float64) for n in (3, 20, 9, 40)]
-    groups = _buckets(ia.stack_envs(envs), 4)
+    groups = PortfolioBatch().group(ia.stack_envs(envs), 4)
     assert [(rows.tolist(), n) for rows, n in groups] == [([0], 8), ([2], 16), ([1], 32), ([3], 40)]
-    assert [(r.tolist(), n) for r, n in _buckets(envs[0], 4)] == [([0, 1, 2, 3], 3)]  # one shared world
+    assert [(r.tolist(), n) for r, n in PortfolioBatch().group(envs[0], 4)] == [([0, 1, 2, 3], 3)]  # one shared world
 
 
 def test_portfolio_of_one_start(problems):
@@ -421,26 +423,25 @@ def test_portfolio_keeps_a_short_own_path_whole(problems):
     assert float(polyline_length(jnp.asarray(pts), len(pts))) == pytest.approx(res.length[0], rel=1e-9)
 
 
-def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds, monkeypatch):
+def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds):
     """Where every shortcut fails, the answer is each run's own path, checked segment by segment only then:
     the same as no shortcut at all (which checks every path)."""
     import iapf_jax.portfolio as pf
 
+    real = Stages()
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.2)))
     checks = []
-    real_check, real_sc = pf._check, pf._shortcut_many
-    monkeypatch.setattr(pf, "_check", lambda *a: checks.append(a[-1]) or real_check(*a))
-    plan_portfolio(starts, env, gains)
+    counting = real._replace(check=lambda *a: checks.append(a[-1]) or real.check(*a))
+    plan_portfolio(starts, env, gains, stages=counting)
     assert checks and not any(checks)  # shortcuts worked: no path checked segment by segment
 
     def failed(paths, env, settings, devs):
-        pts, n, length, ok = real_sc(paths, env, settings, devs)
+        pts, n, length, ok = real.shortcut(paths, env, settings, devs)
         return pts, n, length, jnp.zeros_like(ok)
 
-    monkeypatch.setattr(pf, "_shortcut_many", failed)
     checks.clear()
-    fallback = plan_portfolio(starts, env, gains)
+    fallback = plan_portfolio(starts, env, gains, stages=counting._replace(shortcut=failed))
     assert any(checks)
     own = plan_portfolio(starts, env, gains, settings=PortfolioOptions(shortcut=False))
     assert np.any(own.status == ia.Status.REACHED)
@@ -449,21 +450,17 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds,
     # the own paths are kept only as checked: every check refusing, no world has a path
 
     def refusing(traj, steps, world, size, check):
-        pts, clear = real_check(traj, steps, world, size, check)
+        pts, clear = real.check(traj, steps, world, size, check)
         return pts, clear & (not check)
 
-    monkeypatch.setattr(pf, "_check", refusing)
-    refused = plan_portfolio(starts, env, gains)
+    refused = plan_portfolio(starts, env, gains, stages=real._replace(shortcut=failed, check=refusing))
     assert not np.any(refused.status == ia.Status.REACHED) and np.all(np.isinf(refused.length))
     assert np.all(refused.status[refused.reached.any(axis=1)] == ia.Status.COLLIDED)
     assert np.all(refused.n_points == 0) and not np.any(refused.points)
     # every own path refused (as if each clipped a disc between two steps), the shortcuts working: a world
     # whose answer was a shortcut keeps it, bit for bit (a shortcut does not rest on its run's own path)
-    monkeypatch.setattr(pf, "_shortcut_many", real_sc)
-    monkeypatch.setattr(pf, "_check", real_check)
     normal = plan_portfolio(starts, env, gains)
-    monkeypatch.setattr(pf, "_check", refusing)
-    rescued = plan_portfolio(starts, env, gains)
+    rescued = plan_portfolio(starts, env, gains, stages=real._replace(check=refusing))
     size = PortfolioOptions().size
     was_shortcut = (normal.status == ia.Status.REACHED) & (normal.n_points < size)  # an own path keeps `size`
     assert was_shortcut.any() and np.all(rescued.status[was_shortcut] == ia.Status.REACHED)
@@ -471,7 +468,7 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds,
         np.testing.assert_array_equal(getattr(rescued, f)[was_shortcut], getattr(normal, f)[was_shortcut], err_msg=f)
 
 
-def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds, monkeypatch):
+def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds):
     """The shortcut of each path sees only the discs near its bounding box: the same result, bit for bit, as
     with every obstacle of its world (float64), in fewer obstacle slots."""
     import iapf_jax.portfolio as pf
@@ -479,28 +476,30 @@ def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds, monke
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.05)))
     counts = []
-    real = pf._near_obstacles
+    real = Stages()
 
     def spy(paths, env, margin):
-        near, n = real(paths, env, margin)
+        near, n = real.near(paths, env, margin)
         counts.append((n, np.asarray(env.obstacle_mask).sum(axis=1)))
         return near, n
 
     slots = []
-    real_sc = pf._shortcut_many
-    monkeypatch.setattr(pf, "_near_obstacles", spy)
-    monkeypatch.setattr(pf, "_shortcut_many", lambda p, e, *a: slots.append(e.obstacles.shape[1]) or real_sc(p, e, *a))
-    pruned = plan_portfolio(starts, env, gains)
+
+    def counted(paths, env, *a):
+        slots.append(env.obstacles.shape[1])
+        return real.shortcut(paths, env, *a)
+
+    spying = real._replace(near=spy, shortcut=counted)
+    pruned = plan_portfolio(starts, env, gains, stages=spying)
     n_near, n_real = (np.concatenate(x) for x in zip(*counts))
     assert np.all(n_near <= n_real) and n_near.sum() < n_real.sum()
     assert min(slots) < env.obstacles.shape[1]  # some chunks compiled for fewer obstacle slots
 
     def every(paths, env, margin):  # each path's whole world as it is: every obstacle, in its order
-        per = pf._every_per_run(env, paths.shape[0])
+        per = broadcast_per_run(env, paths.shape[0])
         return per, np.full(paths.shape[0], per.obstacles.shape[1])
 
-    monkeypatch.setattr(pf, "_near_obstacles", every)
-    whole = plan_portfolio(starts, env, gains)
+    whole = plan_portfolio(starts, env, gains, stages=real._replace(near=every))
     assert np.any(whole.status == ia.Status.REACHED)
     for f in pf.PortfolioResult._fields:
         np.testing.assert_array_equal(getattr(pruned, f), getattr(whole, f), err_msg=f)

@@ -163,7 +163,7 @@ def test_compilation_cache_is_written_and_can_be_switched_off(tmp_path):
 
 
 def test_best_hoists_small_loops_and_keeps_the_users_backend_options(monkeypatch, tmp_path, capsys):
-    from iapf_jax.cli.common import SMALL_LOOP_BYTES, SMALL_LOOP_OPTION, hoist_small_loops
+    from iapf_jax.process import SMALL_LOOP_BYTES, SMALL_LOOP_OPTION, hoist_small_loops
 
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_max_isa=AVX")
     hoist_small_loops()

@@ -15,6 +15,7 @@ from iapf_jax import cluster
 from iapf_jax import sweep as sw
 from iapf_jax.cli import main
 from iapf_jax.io.config import load_config
+from iapf_jax.sweep import runner
 
 distributed = pytest.importorskip("distributed", reason="the cluster extra (dask[distributed]) is not installed")
 
@@ -68,7 +69,8 @@ def _table(parts) -> dict:
 def test_cluster_rows_equal_in_process_rows_for_any_chunk(client, problem, reference, cache_dir):
     assert len(client.scheduler_info()["workers"]) == 2
     for chunk in (64, 100):
-        got = sw.run_sweep(problem, SPEC, chunk=chunk, dtype=np.float64, client=client, cache_dir=cache_dir)
+        executor = cluster.DaskExecutor(client, cache_dir=cache_dir)
+        got = sw.run_sweep(problem, SPEC, chunk=chunk, dtype=np.float64, executor=executor)
         _same_rows(got, reference)
     assert set(np.unique(reference["status"])) >= {"reached", "trapped"}  # a table with something to differ in
 
@@ -92,8 +94,7 @@ def test_fresh_workers_read_the_shared_compilation_cache(problem, reference, tmp
                     SPEC,
                     chunk=64,
                     dtype=np.float64,
-                    client=fresh,
-                    cache_dir=tmp_path,
+                    executor=cluster.DaskExecutor(fresh, cache_dir=tmp_path),
                     on_call=lambda ch, info, kind=kind: infos[kind].append(info),
                 )
             )
@@ -124,9 +125,8 @@ def test_a_worker_killed_mid_sweep_has_its_chunks_run_elsewhere(client, problem,
             os.kill(pids[addr], signal.SIGKILL)
             killed["at"] = time.monotonic()
 
-    parts = list(
-        sw.iter_chunks([problem], SPEC, chunk=64, dtype=np.float64, client=client, cache_dir=cache_dir, on_call=on_call)
-    )
+    executor = cluster.DaskExecutor(client, cache_dir=cache_dir)
+    parts = list(sw.iter_chunks([problem], SPEC, chunk=64, dtype=np.float64, executor=executor, on_call=on_call))
     assert killed["held"] >= 1  # it died holding finished results the driver had not fetched
     positions = sorted(ch.position for ch, _ in parts)
     assert positions == list(range(10))  # every chunk back, none twice
@@ -155,14 +155,14 @@ def _cli(out, *extra):
 def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_saved(
     client, reference, tmp_path, capfd, monkeypatch
 ):
-    real = sw.chunk_rows
+    real = runner.chunk_rows  # patched where iter_chunks looks it up
 
     def bad_at_128(problem, spec, ch, *rest):  # a local function: cloudpickle sends it by value
         if ch.lo == 128:
             raise ValueError("a value slipped past validation")
         return real(problem, spec, ch, *rest)
 
-    monkeypatch.setattr(sw, "chunk_rows", bad_at_128)
+    monkeypatch.setattr(runner, "chunk_rows", bad_at_128)
     out = tmp_path / "t.parquet"
     address = client.scheduler.address
     assert main(_cli(out, "--scheduler", address)) == 1
@@ -175,7 +175,7 @@ def test_a_chunk_that_fails_fails_the_sweep_in_one_line_after_the_others_are_sav
     assert not out.exists()
     parts = sorted(p.name for p in Path(str(out) + ".parts").glob("chunk-*.parquet"))
     assert parts == [f"chunk-{i:06d}.parquet" for i in range(10) if i != 2]
-    monkeypatch.setattr(sw, "chunk_rows", real)  # the cause fixed: --resume runs the one chunk left
+    monkeypatch.setattr(runner, "chunk_rows", real)  # the cause fixed: --resume runs the one chunk left
     assert main(_cli(out, "--scheduler", address, "--resume")) == 0
     assert "resuming: 576 of 640 runs already done" in capfd.readouterr().err
     _same_table(out, reference)

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from iapf_jax.collision import path_clearance, path_is_clear, polyline_length, segment_clearances, segments_clear
-from iapf_jax.types import make_env, pad_env
+from iapf_jax.layout import make_env, pad_env
 
 
 def _dense(points, env, n=2001):

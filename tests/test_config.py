@@ -47,7 +47,7 @@ def test_good_config_and_defaults(tmp_path):
 
 def test_dump_config_round_trips(tmp_path):
     prob = ia.load_config(_write(tmp_path, GOOD), jnp.float64)
-    again = ia.load_config(_write(tmp_path, ia.dump_config(prob), "cfg.toml"), jnp.float64)
+    again = ia.load_config(_write(tmp_path, ia.io.config.dump_config(prob), "cfg.toml"), jnp.float64)
     for a, b in zip([prob.start, *prob.params, *prob.env], [again.start, *again.params, *again.env]):
         np.testing.assert_array_equal(a, b)
 
@@ -122,7 +122,7 @@ def test_not_utf8(tmp_path, capsys):
 
 def test_non_finite_values_are_refused_naming_the_key():
     good = tomllib.loads(GOOD)
-    assert ia.problem_from_dict(good, "x.toml").name == "x"  # the base config is valid: only the edit fails
+    assert ia.io.config.problem_from_dict(good, "x.toml").name == "x"  # the base config is valid: only the edit fails
     for table, key, value, where in (
         ("env", "goal", [math.inf, 1.0], "env.goal[0]"),
         ("env", "start", [0.0, math.nan], "env.start[1]"),
@@ -132,4 +132,4 @@ def test_non_finite_values_are_refused_naming_the_key():
         bad = {t: dict(v) for t, v in good.items()}
         bad[table][key] = value
         with pytest.raises(ia.ConfigError, match=re.escape(f"x.toml: {where}: must be finite")):
-            ia.problem_from_dict(bad, "x.toml")
+            ia.io.config.problem_from_dict(bad, "x.toml")

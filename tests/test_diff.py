@@ -15,10 +15,9 @@ import numpy as np
 import pytest
 
 from iapf_jax import Options, Status, load_config, plan, plan_batch
-from iapf_jax import GAINS
-from iapf_jax.metrics import Smoothing, metric_grad, path_metrics
 from iapf_jax.loops import checkpoint_block
-from iapf_jax.types import Env
+from iapf_jax.metrics import Smoothing, metric_grad, path_metrics
+from iapf_jax.types import GAINS, Env
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
 ENVS = ("e1", "e2", "e3", "e4", "e5", "e6")

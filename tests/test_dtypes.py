@@ -46,13 +46,13 @@ def _calls(start, params, env):
         "plan_batch_vmap": lambda: ia.plan_batch(starts, params, env, OPTS, engine="vmap"),
         "path_metrics": lambda: ia.path_metrics(start, params, env, cp),
         "metric_grad": lambda: ia.metric_grad("arrival_length", start, params, env, cp),
-        "force_terms": lambda: ia.force_terms(q, params, env),
-        "iapf_potential": lambda: ia.iapf_potential(q, params, env),
-        "tapf_potential": lambda: ia.tapf_potential(q, params, env),
-        "grad_potential": lambda: jax.grad(ia.iapf_potential)(q, params, env),
-        "eq22": lambda: ia.iapf_repulsive_force_eq22(q, params, env),
-        "adaptive_gains": lambda: ia.adaptive_gains(params, env),
-        "heading": lambda: ia.heading(q[0], q[1]),
+        "force_terms": lambda: ia.planner.force_terms(q, params, env),
+        "iapf_potential": lambda: ia.potentials.iapf_potential(q, params, env),
+        "tapf_potential": lambda: ia.potentials.tapf_potential(q, params, env),
+        "grad_potential": lambda: jax.grad(ia.potentials.iapf_potential)(q, params, env),
+        "eq22": lambda: ia.potentials.iapf_repulsive_force_eq22(q, params, env),
+        "adaptive_gains": lambda: ia.potentials.adaptive_gains(params, env),
+        "heading": lambda: ia.planner.heading(q[0], q[1]),
     }
 
 

@@ -14,8 +14,9 @@ PKG = Path(__file__).resolve().parents[1] / "iapf_jax"
 ROOT = PKG.parent
 
 # Layers, lowest first: a module may import its own layer and the layers below.
-CORE = {"_version", "types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "tune", "paper"}
-CORE |= {"worlds", "shortest", "collision", "shortcut", "portfolio", "cache", "cluster"}
+CORE = {"_version", "types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "paper"}
+CORE |= {"worlds", "shortest", "collision", "shortcut", "portfolio", "cache", "cluster", "layout", "util"}
+CORE |= {"tuning", "process"}
 LAYER = {"core": 0, "io": 1, "plotting": 1, "cli": 2}
 
 

@@ -101,8 +101,8 @@ def test_start_at_goal_is_reached_in_zero_steps():
 
 
 def test_zero_force_heads_along_x_with_finite_gradient():
-    np.testing.assert_array_equal(ia.heading(jnp.asarray(0.0), jnp.asarray(0.0)), [1.0, 0.0])
-    jac = jax.jacfwd(lambda f: ia.heading(f[0], f[1]))(jnp.zeros(2))
+    np.testing.assert_array_equal(ia.planner.heading(jnp.asarray(0.0), jnp.asarray(0.0)), [1.0, 0.0])
+    jac = jax.jacfwd(lambda f: ia.planner.heading(f[0], f[1]))(jnp.zeros(2))
     assert np.all(np.isfinite(jac))
 
 

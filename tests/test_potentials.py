@@ -48,10 +48,10 @@ def _tapf_force_by_hand(q, params, env):
 def test_iapf_grad_equals_hand_derived(q, radius):
     params, env = _setup(radius=radius)
     q = jnp.asarray(q)
-    f_grad = -jax.grad(ia.iapf_potential)(q, params, env)
+    f_grad = -jax.grad(ia.potentials.iapf_potential)(q, params, env)
     f_hand, f_rep_hand = _iapf_force_by_hand(q, params, env)
     np.testing.assert_allclose(f_grad, f_hand, rtol=1e-10, atol=1e-12)
-    fx, fy, v, fynew, f_rep, _ = ia.force_terms(q, params, env)
+    fx, fy, v, fynew, f_rep, _ = ia.planner.force_terms(q, params, env)
     np.testing.assert_allclose([fx, fy], f_hand, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(f_rep, f_rep_hand, rtol=1e-10, atol=1e-12)
     # eq 18 with the reproducing sign (docs/reading.md, R3), and eq 19
@@ -65,15 +65,18 @@ def test_tapf_grad_equals_eq4(q):
     params, env = _setup()
     q = jnp.asarray(q)
     np.testing.assert_allclose(
-        -jax.grad(ia.tapf_potential)(q, params, env), _tapf_force_by_hand(q, params, env), rtol=1e-10, atol=1e-12
+        -jax.grad(ia.potentials.tapf_potential)(q, params, env),
+        _tapf_force_by_hand(q, params, env),
+        rtol=1e-10,
+        atol=1e-12,
     )
 
 
 def test_tapf_repulsion_vanishes_beyond_r():
     params, env = _setup()
     q = jnp.asarray([-5.0, 12.0])  # > r = 4 from every obstacle
-    assert float(ia.tapf_repulsive_potential(q, params, env)) == 0.0
-    assert np.all(np.asarray(jax.grad(ia.tapf_repulsive_potential)(q, params, env)) == 0.0)
+    assert float(ia.potentials.tapf_repulsive_potential(q, params, env)) == 0.0
+    assert np.all(np.asarray(jax.grad(ia.potentials.tapf_repulsive_potential)(q, params, env)) == 0.0)
 
 
 def test_eq22_is_the_gradient_without_the_exp_factor():
@@ -81,14 +84,14 @@ def test_eq22_is_the_gradient_without_the_exp_factor():
     params, env = _setup()
     q = jnp.asarray([4.2, 5.1])
     o = np.asarray(env.obstacles)
-    r_i, eta_i = (np.asarray(a) for a in ia.adaptive_gains(params, env))
+    r_i, eta_i = (np.asarray(a) for a in ia.potentials.adaptive_gains(params, env))
     S = np.linalg.norm(np.asarray(q) - o, axis=1)
     e = np.exp(6.0 * (S - r_i))
     printed = np.sum(
         (0.5 * eta_i * (1 / (S**3 * (1 + e)) + 6.0 / (S**2 * (1 + e) ** 2)))[:, None] * (np.asarray(q) - o), axis=0
     )
-    np.testing.assert_allclose(ia.iapf_repulsive_force_eq22(q, params, env), printed, rtol=1e-10)
-    true = -jax.grad(ia.iapf_repulsive_potential)(q, params, env)
+    np.testing.assert_allclose(ia.potentials.iapf_repulsive_force_eq22(q, params, env), printed, rtol=1e-10)
+    true = -jax.grad(ia.potentials.iapf_repulsive_potential)(q, params, env)
     assert np.max(np.abs(np.asarray(true) - printed)) > 1e-3
 
 
@@ -96,12 +99,12 @@ def test_adaptive_gains_match_the_papers_e3_values():
     """Text of Sec. IV: eta_new 0.0949 and r_new 0.1897 at obstacle (9, 5) of E3; E1 r_new 2.924."""
     params = ia.Params(xi=0.65, eta=2.0, r=4.0, n_adapt=1.0)
     params = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), params)
-    r_i, eta_i = ia.adaptive_gains(params, ia.make_env([10, 5], [(5, 5), (9, 5)], dtype=jnp.float64))
+    r_i, eta_i = ia.potentials.adaptive_gains(params, ia.make_env([10, 5], [(5, 5), (9, 5)], dtype=jnp.float64))
     assert round(float(eta_i[1]), 4) == 0.0949 and round(float(r_i[1]), 4) == 0.1897
     assert round(float(r_i[0]), 3) == 2.924 and float(eta_i[0]) == 2.0
 
 
-@pytest.mark.parametrize("fn", [ia.iapf_potential, ia.tapf_potential])
+@pytest.mark.parametrize("fn", [ia.potentials.iapf_potential, ia.potentials.tapf_potential])
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_finite_at_singular_points(fn, dtype):
     """On an obstacle centre, on an obstacle surface, at the goal, with a huge sigmoid exponent."""

@@ -11,8 +11,8 @@ pytest.importorskip("networkx")
 
 from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.suite import read_suite, write_suite  # noqa: E402
+from iapf_jax.layout import make_env  # noqa: E402
 from iapf_jax.shortest import shortest_path  # noqa: E402
-from iapf_jax.types import make_env  # noqa: E402
 from iapf_jax.worlds import World, generate  # noqa: E402
 
 

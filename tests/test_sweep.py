@@ -1,5 +1,6 @@
 """Sweeps: axis parsing, batch == single run, chunk invariance, one compilation, CLI, resume, plots."""
 
+import ast
 import dataclasses
 import json
 from pathlib import Path
@@ -105,7 +106,7 @@ def test_batch_equals_single_run_and_iapf_run(tmp_path, capsys):
 
     status, steps, e_rg and the final position are bit-identical (E_rg is the
     goal distance the loop computes at the deciding step, and float64 code is
-    generated without FMA: see iapf_jax.cli._set_xla_flags).
+    generated without FMA: see iapf_jax.process).
     """
     prob = load_config(E1, jnp.float64)
     axes = ("xi=0.15,0.25", "start_y=4,5.5", "goal_x=9.5,10")
@@ -377,3 +378,84 @@ def test_a_summary_read_in_pieces_equals_the_summary_in_memory(n, piece, seed, t
     assert streamed["d_trav"]["min"] == ref.min() and streamed["d_trav"]["max"] == ref.max()
     np.testing.assert_allclose(streamed["d_trav"]["mean"], ref.mean(), rtol=1e-12)
     np.testing.assert_allclose(streamed["d_trav"]["std"], ref.std(), rtol=1e-9, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- structure
+
+
+def test_batch_inputs_pads_on_the_host_as_before():
+    """The world padded through layout.pad_env: NumPy fields, the dtypes, values and mask of the hand-made padding."""
+    prob = load_config(E1, jnp.float64)
+    values = {"xi": np.array([0.1, 0.2, 0.3]), "goal_y": np.array([4.0, 5.0, 6.0])}
+    obstacles = np.asarray(prob.env.obstacles, np.float32)
+    radius = np.asarray(prob.env.obstacle_radius, np.float32)
+    n = len(obstacles)
+    for n_obstacles in (None, n, n + 3):
+        starts, params, env = sw.batch_inputs(prob, values, np.float32, n_obstacles)
+        assert all(isinstance(x, np.ndarray) for x in (starts, *params, *(f for f in env if f is not None)))
+        assert starts.dtype == np.float32 and starts.shape == (3, 2) and params.xi.dtype == np.float32
+        assert env.goal.dtype == np.float32 and env.goal[:, 1].tolist() == [4.0, 5.0, 6.0]
+        assert env.robot_radius.dtype == np.float32 and env.robot_radius.shape == ()
+        extra = 0 if n_obstacles is None else n_obstacles - n
+        want_obs = np.concatenate([obstacles, np.zeros((extra, 2), np.float32)])
+        want_radius = np.concatenate([radius, np.zeros(extra, np.float32)])
+        for got, want in ((env.obstacles, want_obs), (env.obstacle_radius, want_radius)):
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
+        if n_obstacles is None:
+            assert env.obstacle_mask is None  # the problem's (none), as it was
+        else:  # a mask even when nothing is padded: one pytree shape
+            assert env.obstacle_mask.dtype == bool
+            assert env.obstacle_mask.tolist() == [True] * n + [False] * extra
+
+
+class _Reversed:
+    """An executor that runs the calls in this process, last first (as a cluster may return them)."""
+
+    def __init__(self):
+        self.precisions = []
+
+    def run(self, calls, *, precision, describe):
+        self.precisions.append(precision)
+        done = [(key, fn(*args), describe(key)) for key, fn, args in calls]
+        yield from reversed(done)
+
+
+def test_an_executor_gives_the_in_process_table():
+    prob = load_config(E1, jnp.float64)
+    spec = sw.SweepSpec(axes=(sw.parse_set("xi=0.15,0.3"), sw.parse_set("start_y=3:6:3")))
+    opts = Options(max_steps=300)
+    here = sw.run_sweep(prob, spec, options=opts, chunk=4, dtype=np.float64)
+    executor, seen = _Reversed(), []
+    there = sw.run_sweep(prob, spec, options=opts, chunk=4, dtype=np.float64, executor=executor)
+    assert executor.precisions == ["float64"]
+    assert there.keys() == here.keys()
+    for k in here:
+        assert there[k].dtype == here[k].dtype, k
+        np.testing.assert_array_equal(there[k], here[k], err_msg=k)
+    parts = list(
+        sw.iter_chunks(
+            [prob],
+            spec,
+            options=opts,
+            chunk=4,
+            dtype=np.float64,
+            executor=executor,
+            on_call=lambda ch, info: seen.append(info),
+        )
+    )
+    assert [ch.position for ch, _ in parts] == [1, 0]  # as they come back
+    assert seen == ["chunk 1 (config 'e1', runs 4:6)", "chunk 0 (config 'e1', runs 0:4)"]
+
+
+def test_the_sweep_does_not_import_the_cluster_module():
+    """The runner takes an executor; only its callers (the CLI, a user with a client) import iapf_jax.cluster."""
+    for path in sorted(Path(sw.__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""] + [a.name for a in node.names]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            assert not any(n == "cluster" or n.endswith(".cluster") for n in names), f"{path.name}:{node.lineno}"

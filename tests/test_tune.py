@@ -1,4 +1,4 @@
-"""Gradient-based tuning (``iapf_jax.tune``) and the ``iapf tune`` command."""
+"""Gradient-based tuning (``iapf_jax.tuning``) and the ``iapf tune`` command."""
 
 import json
 from pathlib import Path
@@ -9,7 +9,7 @@ import pytest
 
 from iapf_jax import Options, Status, load_config, plan
 from iapf_jax.cli import main
-from iapf_jax.tune import tune
+from iapf_jax.tuning import tune
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "paper"
 E1 = str(CONFIGS / "e1.toml")

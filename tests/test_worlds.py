@@ -33,7 +33,7 @@ def test_a_padded_world_is_the_same_world(worlds, name, loop):
     _same(ia.plan(p.start, p.params, ia.pad_env(p.env, 17), opts), ia.plan(p.start, p.params, p.env, opts))
     q = jnp.asarray([4.0, 4.5])
     padded = ia.pad_env(p.env, 17)
-    for fn in (ia.iapf_potential, ia.tapf_potential):
+    for fn in (ia.potentials.iapf_potential, ia.potentials.tapf_potential):
         assert fn(q, p.params, padded) == fn(q, p.params, p.env)
         np.testing.assert_array_equal(jax.grad(fn)(q, p.params, padded), jax.grad(fn)(q, p.params, p.env))
 

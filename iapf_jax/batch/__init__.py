@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..layout import batch_axes, check_env
 from ..loops import no_reverse_mode
 from ..planner import Rules, plan
 from ..types import (
@@ -35,14 +36,13 @@ from ..types import (
     Result,
     Status,
     as_dtype,
-    check_env,
     check_params,
     literal_values,
     run_dtype,
 )
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
-from .pool import batch_axes, pool
+from .pool import run_pool
 from .shard import sharded_pool
 from .trace import HostTrace as HostTrace
 from .trace import Trace as Trace
@@ -113,7 +113,7 @@ def plan_batch(
       params: :class:`Params` whose leaves are scalars (shared) or (B,) arrays.
       env: :class:`Env`; ``goal`` is (2,) (shared) or (B, 2); the obstacles are
         shared ((N, 2)) or one world per run ((B, N, 2), from
-        :func:`~iapf_jax.types.stack_envs`, padded by ``obstacle_mask``).
+        :func:`~iapf_jax.layout.stack_envs`, padded by ``obstacle_mask``).
       options: static :class:`Options` (shared by the batch).
       engine: ``"pool"`` (refilled lane pool, sharded over devices; the fast
         path) or ``"vmap"`` (``jax.vmap(plan)``, the reference). With
@@ -252,7 +252,7 @@ def _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segmen
         it = (jnp.max(res.steps, initial=-1) + 1).reshape(1, 1)
         return _unstarted(res, valid), BatchStats(iterations=it, lanes=jnp.full((1, 1), b, jnp.int32)), None
     if len(devs) == 1:
-        res, it, widths, trace = pool(starts, params, env, valid, options, rules, lanes, segment, capacity)
+        res, it, widths, trace = run_pool(starts, params, env, valid, options, rules, lanes, segment, capacity)
         stats = BatchStats(iterations=it[None], lanes=jnp.asarray([widths], jnp.int32))
     else:
         res, it, width, trace = sharded_pool(starts, params, env, valid, options, rules, lanes, segment, devs, capacity)

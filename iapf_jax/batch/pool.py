@@ -12,29 +12,22 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from .. import potentials as pot
+from ..layout import batch_axes, take
 from ..planner import Rules, State, make_stepper
 from ..types import Array, Env, Options, Params, Result, Status
 from .trace import Trace
 
-# Pool width per device (measured: docs/performance.md). With the unrolled
-# obstacle loop every temporary is a contiguous (lanes,) array and the pool is
-# flat from 512 to 4,096 lanes; 1,024 is taken. The vectorised (lanes, N) form
-# slows down several-fold above about 1,536 elements for small N (XLA:CPU's YNN
-# reduction fusions), so it takes 1536 // N lanes below 32 obstacles, and 512 lanes
-# from 32 on.
+# Pool width per device: the unrolled pool is flat over a wide range of widths; the vectorised (lanes, N)
+# form slows down above about 1,536 elements (measured: docs/performance.md, "What made the step fast": pool width).
 _UNROLLED_LANES = 1024
-# Small float32 batches take 64 lanes. XLA:CPU runs a loop body in the calling thread only while every
-# buffer it touches is at most 512 bytes (a constant of its ThunkExecutor); above, it hands the kernels to
-# its thread pool, a fixed cost of about 1-2 us per step of the batch. The carried complex64 repulsion of 64
-# lanes is 512 bytes. Measured (docs/performance.md): from 100 to 2,048 runs (up to 1,024 per device) the
-# 64-lane pool ran at 1.0-1.9x the batch-wide one; at 10^5 runs the 1,024-lane pool is 10-20% faster. In
-# float64 (32 lanes) the difference was within this machine's noise, so it keeps the wide pool.
+# Small float32 batches take 64 lanes: XLA:CPU runs a loop body in the calling thread only while every buffer
+# is at most 512 bytes, 64 lanes of complex64 repulsion (measured: docs/performance.md, "Small batches").
 _SEQUENTIAL_LANES = {"float32": 64}
 _SMALL_RUNS_PER_DEVICE = 1024
 _POOL_ELEMENTS = 1536
@@ -44,12 +37,9 @@ _MAX_LANES = 512
 # lane (the new runs' first force evaluation, the result scatter), so the best
 # segment grows like sqrt(run length); runs are at most max_steps + 1 long.
 _SEGMENT_MIN, _SEGMENT_MAX = 16, 64
-# The tail stage of the pool (see ``pool``) is this many times narrower than the
-# first, and at least 16 lanes wide. Each stage is its own compiled copy of the
-# step (about 1 s of compile time each at E6), and below a few hundred lanes a
-# step costs about the same at any width (a fixed cost per kernel), so one tail
-# stage a quarter as wide keeps most of what more stages bought (measured:
-# docs/performance.md).
+# The tail stage of the pool (see ``pool``) is this many times narrower than the first, and at least 16
+# lanes wide: each stage is a compiled copy of the step, and one tail stage keeps most of what more stages
+# bought (measured: docs/performance.md, "The fast path" and "Where the compile time goes").
 _TAIL_RATIO = 4
 _MIN_STAGE_LANES = 16
 # Status of a lane that holds no run (any code but RUNNING: the step passes it through).
@@ -82,26 +72,15 @@ def stage_widths(w: int) -> tuple[int, ...]:
     return (w, w // _TAIL_RATIO) if w // _TAIL_RATIO >= _MIN_STAGE_LANES else (w,)
 
 
-def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
-    """``vmap`` in_axes of ``params`` ((B,) leaves: 0, scalars: None) and ``env`` (per-run fields: 0).
+def traced_segment(step, st: State, length: int) -> tuple[State, Array]:
+    """``length`` calls of the one-run ``step`` from ``st``: (the state after, the position after each call
+    (length, 2)); a stopped run stays put. The segment both the traced pool and the recording run."""
 
-    An env field is per run when it has one axis more than in a single run's
-    :class:`Env` (a (B, 2) goal; (B, N, 2) obstacles with (B, N) radii and mask;
-    a (B,) robot radius). Returns a :class:`Params` and an :class:`Env` whose
-    leaves are axes (0 or None; a None mask stays None).
-    """
-    return Params._make(0 if jnp.ndim(x) == 1 else None for x in params), env_axes(env)
+    def body(s, _):
+        s = step(s)
+        return s, jnp.stack([s.x, s.y])
 
-
-def env_axes(env: Env) -> Env:
-    """The ``env`` part of :func:`batch_axes`: 0 for a per-run field, None for a shared one (or a None mask)."""
-    single = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
-    return Env._make(None if x is None else (0 if jnp.ndim(x) > single[k] else None) for k, x in zip(Env._fields, env))
-
-
-def take(tree, axes, row):
-    """The leaves of ``tree`` whose axis is 0, at ``row``; the others as they are."""
-    return jax.tree.map(lambda x, ax: x if ax is None else x[row], tree, axes, is_leaf=lambda x: x is None)
+    return jax.lax.scan(body, st, None, length=length)
 
 
 class _Pool(NamedTuple):
@@ -114,7 +93,7 @@ class _Pool(NamedTuple):
     lane_seg: Array | None = None  # with a capacity: (W,) int32 segments each lane's run has run
 
 
-def pool(
+def run_pool(
     starts,
     params: Params,
     env: Env,
@@ -161,12 +140,7 @@ def pool(
         # while condition would add a select on every state leaf at every step
         if not capacity:
             return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st), None
-
-        def traced(s, _):
-            s = step(s)
-            return s, jnp.stack([s.x, s.y])
-
-        return jax.lax.scan(traced, st, None, length=segment)
+        return traced_segment(step, st, segment)
 
     def finish(p, e, st):
         return stepper(p, e).finish(st)

@@ -1,24 +1,76 @@
-"""Several devices: runs dealt out round-robin, one lane pool per device (``jax.shard_map``, no communication).
+"""Several devices: the package's one sharding layer (``jax.shard_map``, no communication).
 
-The results come back to run order in one gather of one packed ``uint32``
-array (:func:`pack`), not one gather per result field: on host devices each
-collective costs about 100 us whatever its size (2-core Intel Xeon), more
-than the runs of a small batch take.
+A batch's runs are dealt out round-robin, one lane pool per device
+(:func:`sharded_pool`); the results come back to run order in one gather of one
+packed ``uint32`` array (:func:`pack`), not one gather per result field: on
+host devices each collective costs about 100 us whatever its size (2-core
+Intel Xeon), more than the runs of a small batch take. Per-lane work (the
+recording, the portfolio's resampling and shortcuts) splits axis 0 of its
+arguments over the devices with :func:`split_map`, its inputs placed once
+with :func:`place`.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import functools
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh
+from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from ..layout import batch_axes
 from ..planner import Rules
 from ..types import Array, Env, Options, Params, Result
-from .pool import batch_axes, pool
+from .pool import run_pool
+
+# The mesh axis every split of the package runs over.
+AXIS = "runs"
+# A chunk of per-lane work is split over the devices from this many lanes per device (see split_devices).
+_MIN_LANES_PER_DEVICE = 8
+
+
+@functools.lru_cache(maxsize=8)
+def mesh(devs: tuple) -> Mesh:
+    """The one-axis (:data:`AXIS`) mesh of the devices ``devs``."""
+    return Mesh(np.array(devs), (AXIS,))
+
+
+def spec(ax) -> P:
+    """The split of a leaf whose axis (``layout.batch_axes``) is ``ax``: axis 0 over the devices, or whole."""
+    return P(AXIS) if ax == 0 else P()
+
+
+def split_devices(lanes: int) -> tuple:
+    """The devices a chunk of ``lanes`` per-lane computations is split over: all of them when each gets
+    8 or more (and ``lanes`` divides evenly), else the first."""
+    devs = jax.devices()
+    even = len(devs) > 1 and lanes % len(devs) == 0 and lanes // len(devs) >= _MIN_LANES_PER_DEVICE
+    return tuple(devs) if even else tuple(devs[:1])
+
+
+def place(tree, axes, devs: tuple):
+    """``tree``'s leaves on ``devs`` as :func:`split_map` reads them: axis 0 split where ``axes`` is 0,
+    the rest whole on every device (one device: uncommitted, as a batch's inputs are)."""
+    if len(devs) == 1:  # uncommitted, like the batch's inputs (jax.default_device decides)
+        return jax.tree.map(jax.device_put, tree)
+    m = mesh(devs)
+
+    def put(x, ax):
+        return x if x is None else jax.device_put(x, NamedSharding(m, spec(ax)))
+
+    return jax.tree.map(put, tree, axes, is_leaf=lambda x: x is None)
+
+
+def split_map(fn: Callable, devs: tuple, args: tuple, axes: Any):
+    """``fn(*args)`` with axis 0 of the ``axes == 0`` leaves split over ``devs`` (``shard_map``, no
+    communication); every output is per lane (split on axis 0). One device: ``fn(*args)``."""
+    if len(devs) == 1:
+        return fn(*args)
+    specs = jax.tree.map(spec, axes, is_leaf=lambda x: x is None)
+    return jax.shard_map(fn, mesh=mesh(devs), in_specs=specs, out_specs=P(AXIS), check_vma=False)(*args)
 
 
 def deal(x: Array | float, d: int, n_loc: int) -> Array:
@@ -88,7 +140,7 @@ def sharded_pool(
     devs,
     capacity: int = 0,
 ):
-    """:func:`pool` on each of the devices ``devs`` for the first ``valid`` rows.
+    """:func:`~.pool.run_pool` on each of the devices ``devs`` for the first ``valid`` rows.
 
     Returns:
       (Result (B, ...), iterations (D, S), widths (D, S), the :class:`~.trace.Trace`
@@ -98,7 +150,6 @@ def sharded_pool(
     """
     d, b = len(devs), starts.shape[0]
     n_loc = -(-b // d)
-    mesh = Mesh(np.array(devs), ("runs",))
     p_b = Params(*(jnp.ndim(x) == 1 for x in params))
     _, e_axes = batch_axes(params, env)
     e_b = [ax == 0 for ax in e_axes]  # a None mask: not batched (and no leaf)
@@ -107,8 +158,8 @@ def sharded_pool(
     # device i holds rows i, i + d, ...: those below ``valid`` are (valid - i + d - 1) // d of them
     n_valid = jnp.maximum((valid - jnp.arange(d, dtype=jnp.int32) + d - 1) // d, 0).astype(jnp.int32)
 
-    def spec(batched):
-        return P("runs") if batched else P()
+    def spec_of(batched):
+        return P(AXIS) if batched else P()
 
     def local(starts, params, e, n_valid):
         def sq(x, bx):
@@ -116,19 +167,19 @@ def sharded_pool(
 
         params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
         e = Env._make(sq(x, bx) for x, bx in zip(e, e_b))
-        res, it, widths, trace = pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment, capacity)
+        res, it, widths, trace = run_pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment, capacity)
         packed, fields[:] = pack([x for x in res if x is not None])
         if trace is not None:  # local rows to the batch's: row r of device i is run r d + i (see deal)
-            i = jax.lax.axis_index("runs")
+            i = jax.lax.axis_index(AXIS)
             trace = trace._replace(run=jnp.where(trace.run < n_loc, trace.run * d + i, b), used=trace.used[None])
         return packed[None], it[None], jnp.asarray([widths], jnp.int32), trace
 
     fields: list[Field] = []  # filled by the trace of ``local``
     fn = jax.shard_map(
         local,
-        mesh=mesh,
-        in_specs=(P("runs"), Params(*(spec(bx) for bx in p_b)), Env._make(spec(bx) for bx in e_b), P("runs")),
-        out_specs=(P("runs"), P("runs"), P("runs"), P("runs")),
+        mesh=mesh(tuple(devs)),
+        in_specs=(P(AXIS), Params(*(spec_of(bx) for bx in p_b)), Env._make(spec_of(bx) for bx in e_b), P(AXIS)),
+        out_specs=(P(AXIS), P(AXIS), P(AXIS), P(AXIS)),
         check_vma=False,  # no collectives: each device runs its own pool
     )
     packed, it, width, trace = fn(deal(starts, d, n_loc), dealt_p, dealt_e, n_valid)

@@ -1,6 +1,6 @@
 """The positions a lane pool's runs visited, kept while they run, and their paths back on the host.
 
-The pool (:func:`~.pool.pool` with a ``capacity``) writes each running lane's
+The pool (:func:`~.pool.run_pool` with a ``capacity``) writes each running lane's
 positions of a segment to the next free block of a fixed buffer; a run's path
 is then its start followed by its blocks in order. A batch records its paths
 at the cost of one scatter per segment, instead of a second, recording pass.

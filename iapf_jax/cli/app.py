@@ -7,8 +7,9 @@ import os
 import sys
 
 from ..cache import cache_disabled, enable_compilation_cache
+from ..process import configure
 from . import plot, reproduce, run, suite, sweep, tune
-from .common import USER_ERRORS, Parser, set_xla_flags
+from .common import USER_ERRORS, Parser
 
 VERBS = (run, reproduce, sweep, plot, tune, suite)
 
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         best = getattr(args, "planner", None) == "best"
-        set_xla_flags(getattr(args, "precision", None), small_loops=best, fma=best)
+        configure("best" if best else "paper", getattr(args, "precision", None))
         if not args.no_cache and not cache_disabled():
             use_cache()
         return args.func(args)

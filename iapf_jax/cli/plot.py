@@ -15,8 +15,8 @@ from .. import plotting
 from ..io.config import load_config
 from ..io.store import config_digest
 from ..io.tables import column, read_table
-from ..sweep import AXES, MAX_RECORD_ROWS, record_rows
 from ..potentials import get_method
+from ..sweep import AXES, MAX_RECORD_ROWS, record_rows
 from ..types import Options, Status
 from .common import UsageError, add_cache, check_figure_path, dtype_of, parent, set_precision
 
@@ -57,11 +57,21 @@ def _fig_path(args, default_suffix: str) -> Path:
     return check_figure_path(out, "--out")
 
 
+def _config_names(table) -> set[str]:
+    """The configs a table's rows name (none without a config column)."""
+    return set(table.column("config").to_pylist()) if "config" in table.column_names else set()
+
+
+def _config_key(table, config) -> str:
+    """The table's name for the config file ``config``: as given when the table names it so, else its stem."""
+    return config if config in _config_names(table) else Path(config).stem
+
+
 def _select_config(table, args):
     if args.config is None:
         return table
-    names = set(table.column("config").to_pylist()) if "config" in table.column_names else set()
-    key = args.config if args.config in names else Path(args.config).stem
+    names = _config_names(table)
+    key = _config_key(table, args.config)
     if key not in names:
         raise UsageError(f"--config {args.config}: not in {args.results} (configs: {', '.join(sorted(names))})")
     return table.filter(pc.equal(table.column("config"), key))
@@ -97,9 +107,7 @@ def main(args) -> int:
         gx, gy = (a.ravel() for a in np.meshgrid(ux, uy))
         has = count.ravel() > 0
         if args.config and meta is not None:
-            names = set(table.column("config").to_pylist()) if "config" in table.column_names else set()
-            key = args.config if args.config in names else Path(args.config).stem
-            _check_config_digest(meta, key, args.config)
+            _check_config_digest(meta, _config_key(table, args.config), args.config)
         env = load_config(args.config, dtype_of("float32")).env if args.config else None
         fig = plotting.starts_figure(gx[has], gy[has], grid.ravel()[has], env, title=Path(args.results).name)
     plotting.save(fig, out)
@@ -128,8 +136,7 @@ def _plot_paths(args, table, meta) -> int:
         raise UsageError(f"malformed sweep metadata (precision {precision!r})")
     set_precision(precision)
     problem = load_config(args.config, dtype_of(precision))
-    names = set(table.column("config").to_pylist()) if "config" in table.column_names else set()
-    key = args.config if args.config in names else problem.name
+    key = _config_key(table, args.config)  # the config's stem is problem.name
     configs = table.column("config").to_pylist() if "config" in table.column_names else [key] * len(runs)
     where = {int(r): i for i, r in enumerate(runs)}
     axes = [c for c in table.column_names if c in AXES]

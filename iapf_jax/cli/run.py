@@ -18,22 +18,25 @@ import numpy as np
 from .. import plotting
 from ..collision import polyline_length
 from ..io.config import load_config
+from ..layout import pad_env, stack_envs
 from ..planner import plan, plan_path
 from ..portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, default_gains, default_mirror, plan_portfolio
-from ..types import GAINS, Options, Status, pad_env, stack_envs
+from ..types import Options
 from .common import (
-    add_cache,
     UsageError,
+    add_cache,
     add_json,
     add_method,
     add_precision,
     check_figure_path,
     dtype_of,
+    dumps,
     finite_or_none,
     format_table,
     parent,
+    result_record,
+    set_precision,
 )
-from .common import dumps, result_record, set_precision
 
 _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]
 _BEST_COLUMNS = ["name", "planner", "status", "steps", "e_rg", "d_trav", "length", "final"]
@@ -126,24 +129,14 @@ def _run_best(args, problems):
     res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol, mirror=mirror)
     rows, paths = [], []
     for i, (path, prob) in enumerate(zip(args.configs, problems)):
-        poly = np.asarray(res.points[i][: int(res.n_points[i])])
-        won = int(res.winner[i])
-        final = poly[-1] if len(poly) else np.asarray(prob.start)
-        goal = np.asarray(prob.env.goal)
+        poly = res.path(i)
         row = {
             "config": str(path),
             "name": prob.name,
             "planner": "best",
             "method": "iapf_plus",
             "precision": args.precision,
-            "status": Status(int(res.status[i])).label,
-            "steps": int(res.steps[i, won]) if won >= 0 else int(res.steps[i, 0]),
-            "e_rg": finite_or_none(np.hypot(*(final - goal))) if won >= 0 else None,
-            "d_trav": finite_or_none(res.d_trav[i]),
-            "length": finite_or_none(res.length[i]),
-            "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in (*GAINS, "c")} if won >= 0 else None,
-            "mirrored": bool(mirror[won]) if won >= 0 else None,
-            "final": [float(final[0]), float(final[1])],
+            **res.record(i, prob.start, prob.env.goal, gains, mirror),
         }
         if args.path:
             row["path"] = poly.tolist()

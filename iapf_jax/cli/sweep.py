@@ -12,13 +12,13 @@ import numpy as np
 
 from .. import sweep as sw
 from ..cache import cache_disabled, default_cache_dir
-from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, connect, local_client
+from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, DaskExecutor, connect, local_client
 from ..io.config import load_config
-from ..io.store import SweepStore, config_digest, summarize_table
-from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset, read_metadata
+from ..io.manifest import Finished, finished_table, sweep_manifest
+from ..io.store import SweepStore, summarize_table
+from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset
 from ..types import MAX_STEPS_LIMIT, Options, Status
-from .common import add_cache, UsageError, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
-
+from .common import UsageError, add_cache, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
 # A chunk is one compiled batch: beyond this many rows memory, not speed, grows.
 MAX_CHUNK = 2**20
@@ -148,16 +148,13 @@ def summary(s: dict) -> str:
 
 def _already_done(out: Path, store: SweepStore) -> int:
     """``--resume`` of a sweep whose table is written: 0 and its summary if it is this sweep's, else UsageError."""
-    try:  # the manifest only: a finished table of 10^9 rows is not read to check it
-        meta, readable = read_metadata(out), True
-    except TableError:
-        meta, readable = None, False
-    if readable and meta is None and not out.is_dir() and not FORMATS[format_for(out).name].metadata:
+    found = finished_table(out, store.manifest)  # the manifest only: the rows are not read
+    if found is Finished.UNRECORDED:
         raise UsageError(
             f"--resume: {out} is written, and a {format_for(out).name} table keeps no record of the sweep that "
             f"wrote it, so it cannot be checked (no {store.parts} to resume); drop --resume to run it again"
         )
-    if not readable or meta != store.manifest:
+    if found is not Finished.SAME:
         raise UsageError(
             f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "
             "drop --resume to overwrite it"
@@ -199,8 +196,10 @@ def main(args) -> int:
     spec = _spec(args)
     try:
         sw.check_sweep(spec, len(args.configs), dtype_of(args.precision), args.max_runs)
+    except sw.SweepTooLarge as err:
+        raise UsageError(f"{err} (--max-runs)") from None
     except sw.SweepError as err:
-        raise UsageError(f"{err} (--max-runs)" if "limit" in str(err) else str(err)) from None
+        raise UsageError(str(err)) from None
     chunk = min(args.chunk, max(spec.runs, 1))  # a chunk larger than one problem's runs would only run padding
     n_chunks = -(-spec.runs // chunk) * len(args.configs)
     if n_chunks > MAX_CHUNKS:
@@ -212,27 +211,16 @@ def main(args) -> int:
     options = [
         Options(method=args.method, aux=not args.no_aux, max_steps=args.max_steps or p.max_steps) for p in problems
     ]
-    store = SweepStore(
-        out,
-        {
-            "spec": spec.to_json(),
-            "configs": [
-                {"path": str(Path(path).resolve()), "name": n, "sha256": config_digest(path)}
-                for path, n in zip(args.configs, names)
-            ],
-            "precision": args.precision,
-            "chunk": chunk,
-            "options": [dataclasses.asdict(o) for o in options],
-            "runs": spec.runs * len(problems),
-        },
-    )
+    store = SweepStore(out, sweep_manifest(spec, args.configs, names, args.precision, chunk, options))
     if args.resume and out.exists() and not store.parts.exists():
         return _already_done(out, store)
     if not on_cluster:
         return _stored(args, spec, problems, options, chunk, dtype, store, out, fmt, None)
+    cache = None if args.no_cache or cache_disabled() else str(default_cache_dir())
     try:
         with _client(args) as client:  # connected before the parts folder is made
-            return _stored(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
+            executor = DaskExecutor(client, cache_dir=cache)
+            return _stored(args, spec, problems, options, chunk, dtype, store, out, fmt, executor)
     except CallFailed as err:
         saved = f"the other chunks are saved in {store.parts} (--resume runs only what is missing)"
         print(f"iapf: error: {err}; {saved}", file=sys.stderr)
@@ -241,10 +229,10 @@ def main(args) -> int:
         raise UsageError(str(err)) from None
 
 
-def _stored(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, client) -> int:
+def _stored(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, executor) -> int:
     store.open(args.resume)
     try:
-        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, client)
+        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, executor)
     finally:
         store.close()
 
@@ -277,7 +265,7 @@ class WorkerCosts:
         return f"workers: {len(parts)}: " + "; ".join(parts)
 
 
-def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, client) -> int:
+def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, executor) -> int:
     all_chunks = sw.chunks(spec, len(problems), chunk)
     total = store.manifest["runs"]
     damaged = store.damaged(all_chunks)
@@ -291,7 +279,6 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
     # Each chunk comes back as its part's Parquet bytes, made where it ran (on a cluster: on the
     # worker, as chunks finish), and is written as it comes: workers need no shared file system, the
     # parts keep one writer (its lock, its checks), and the driver's turn per chunk is one file write.
-    cache = None if args.no_cache or cache_disabled() else str(default_cache_dir())
     for ch, part in sw.iter_chunks(
         problems,
         spec,
@@ -300,8 +287,7 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         dtype=np.dtype(dtype),
         skip=store.has,
         max_runs=args.max_runs,
-        client=client,
-        cache_dir=cache,
+        executor=executor,
         on_call=costs,
         encode=store.encoder(),
     ):
@@ -309,7 +295,7 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
         done += ch.hi - ch.lo
         bar(done)
     bar(done, final=True)
-    if client is not None and costs.workers:
+    if executor is not None and costs.workers:
         print(costs.line(), file=sys.stderr)
     result = store.finish(all_chunks, fmt)
     print(f"wrote {out} ({result['runs']} rows, {fmt})", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""``iapf tune CONFIG --params xi,m[,...]``: gradient-based tuning of the gains (see :mod:`iapf_jax.tune`)."""
+"""``iapf tune CONFIG --params xi,m[,...]``: gradient-based tuning of the gains (see :mod:`iapf_jax.tuning`)."""
 
 from __future__ import annotations
 
@@ -8,11 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io.config import check_start, load_config
-from ..tune import DEFAULT_LEARNING_RATE, tune
+from ..tuning import DEFAULT_LEARNING_RATE, tune
 from ..types import GAINS, Status
 from .common import (
-    add_cache,
     UsageError,
+    add_cache,
     add_json,
     add_precision,
     dtype_of,
@@ -20,8 +20,8 @@ from .common import (
     finite_or_none,
     format_table,
     parent,
+    set_precision,
 )
-from .common import set_precision
 
 
 def _names(text: str) -> tuple[str, ...]:

@@ -35,8 +35,9 @@ from typing import Any, Mapping
 import jax.numpy as jnp
 import numpy as np
 
+from ..layout import make_env
 from ..paper import PAPER_TABLE3
-from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, precision_error, Env, Params, Problem, make_env, param_bound_error
+from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, Env, Params, Problem, param_bound_error, precision_error
 
 
 class ConfigError(ValueError):

@@ -1,0 +1,267 @@
+"""A world's layout: building and checking an :class:`~iapf_jax.types.Env`, padding, stacking, per-run axes.
+
+The one module that knows how a world is laid out in arrays: which fields are
+per run in a batch (a leading axis), how worlds of different obstacle counts
+are padded to one size (``obstacle_mask``) and stacked, how rows are taken,
+repeated and broadcast, and how a world is mirrored about a start's y. The
+batch engine, the portfolio and the sweep ask it; nothing else re-derives it.
+
+Host-side helpers (``take_rows``, ``repeat_worlds``, ...) work on an Env whose
+fields are NumPy arrays (:func:`host_env`), so the portfolio's gathers and
+reflections are NumPy indexing, not one eager JAX op per field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .types import Env, Params
+
+# The rank of each field in a single run's Env; one more axis means one value per run.
+_SINGLE_RANK = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
+
+
+def _traced(env: Env) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in env if x is not None)
+
+
+def _on_host(env: Env) -> bool:
+    """Whether every field of ``env`` is a NumPy array (or None)."""
+    return all(x is None or isinstance(x, np.ndarray) for x in env)
+
+
+def _concrete(x) -> np.ndarray | None:
+    """``x`` as a NumPy array, or None inside a trace (values cannot be checked there)."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    return np.asarray(x)
+
+
+def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=None) -> Env:
+    """Builds an :class:`Env` from array-likes, checking shapes and values.
+
+    Args:
+      goal: (2,) goal position.
+      obstacles: (N, 2) centres, or (N, 3) ``[x, y, radius]`` rows (then
+        ``obstacle_radius`` must be None); one obstacle may be given flat, as
+        (2,) or (3,); ``()`` or ``[]`` for none.
+      obstacle_radius: (N,) radii (or one radius for all), or None: the radii of
+        (N, 3) rows, else 0 (the paper's point obstacles).
+      robot_radius: scalar robot radius, >= 0.
+      dtype: float dtype; default: JAX's default float dtype.
+
+    Raises:
+      ValueError: naming the argument, its shape and what it should be.
+    """
+    dtype = dtype or jnp.zeros(()).dtype
+    obs = jnp.asarray(obstacles, dtype)
+    if obs.size == 0:
+        obs = obs.reshape(0, 2)
+    if obs.ndim == 1 and obs.shape[0] in (2, 3):
+        obs = obs[None]
+    if obs.ndim != 2 or obs.shape[1] not in (2, 3):
+        raise ValueError(
+            f"make_env: obstacles must have shape (N, 2) or (N, 3) ([x, y] or [x, y, radius] rows), got {obs.shape}"
+        )
+    n = obs.shape[0]
+    if obs.shape[1] == 3:
+        if obstacle_radius is not None:
+            raise ValueError("make_env: obstacles has [x, y, radius] rows and obstacle_radius is given too; pass one")
+        obs, radius = obs[:, :2], obs[:, 2]
+    elif obstacle_radius is None:
+        radius = jnp.zeros(n, dtype)
+    else:
+        radius = jnp.asarray(obstacle_radius, dtype)
+        if radius.ndim == 0:
+            radius = jnp.full(n, radius, dtype)
+        if radius.shape != (n,):
+            raise ValueError(f"make_env: obstacle_radius must have shape ({n},) for {n} obstacles, got {radius.shape}")
+    goal = jnp.asarray(goal, dtype)
+    if goal.shape != (2,):
+        raise ValueError(f"make_env: goal must have shape (2,), got {goal.shape}")
+    robot = jnp.asarray(robot_radius, dtype)
+    if robot.shape != ():
+        raise ValueError(f"make_env: robot_radius must be a scalar, got shape {robot.shape}")
+    for name, x in (("goal", goal), ("obstacles", obs), ("obstacle_radius", radius), ("robot_radius", robot)):
+        v = _concrete(x)
+        if v is not None and not np.all(np.isfinite(v)):
+            raise ValueError(f"make_env: {name} must be finite (in {jnp.dtype(dtype).name}), got {v.tolist()}")
+    for name, x in (("obstacle_radius", radius), ("robot_radius", robot)):
+        v = _concrete(x)
+        if v is not None and np.any(v < 0):
+            raise ValueError(f"make_env: {name} must be >= 0, got {v.tolist()}")
+    return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
+
+
+def pad_env(env: Env, n: int) -> Env:
+    """``env`` with its obstacles padded to ``n`` by entries that contribute nothing (``obstacle_mask``).
+
+    A run in the padded world is the run in ``env``, bit for bit. An env of
+    NumPy fields is padded in NumPy (no JAX program compiled for it); any
+    other in JAX. A mask is added even when nothing is padded (one pytree shape).
+    """
+    n_obs = np.shape(env.obstacles)[-2]
+    if n < n_obs:
+        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
+    xp = np if _on_host(env) else jnp
+    obstacles = xp.asarray(env.obstacles)
+    lead = obstacles.shape[:-2]  # () for one world, (B,) for stacked ones
+    mask = xp.ones((*lead, n_obs), bool) if env.obstacle_mask is None else xp.asarray(env.obstacle_mask, bool)
+    extra = n - n_obs
+    return env._replace(
+        obstacles=xp.concatenate([obstacles, xp.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
+        obstacle_radius=xp.concatenate(
+            [xp.asarray(env.obstacle_radius), xp.zeros((*lead, extra), obstacles.dtype)], axis=-1
+        ),
+        obstacle_mask=xp.concatenate([mask, xp.zeros((*lead, extra), bool)], axis=-1),
+    )
+
+
+def stack_envs(envs, n: int | None = None) -> Env:
+    """One batched :class:`Env` of B worlds, each padded to ``n`` obstacles (default: the most of any).
+
+    Returns goal (B, 2), obstacles (B, N, 2), obstacle_radius (B, N),
+    robot_radius (B,) and obstacle_mask (B, N) as JAX arrays: ``plan_batch``
+    plans run b in world b. Concrete worlds are padded and stacked on the host
+    (one transfer per field, no JAX program per world shape).
+    """
+    envs = list(envs)
+    if not envs:
+        raise ValueError("stack_envs: no worlds")
+    n = max(np.shape(e.obstacles)[0] for e in envs) if n is None else n
+    if all(not _traced(e) for e in envs):
+        padded = [pad_env(Env._make(None if x is None else np.asarray(x) for x in e), n) for e in envs]
+        return jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs)), *padded)
+    padded = [pad_env(e, n) for e in envs]
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
+
+
+def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
+    """ValueError unless ``env`` has the shapes of one run.
+
+    With ``batch`` (``plan_batch``), the goal may also be (batch, 2), and the
+    world may be one per run: obstacles (batch, N, 2), radii and mask (batch, N),
+    robot radius (batch,) (see :func:`stack_envs`).
+    """
+    per_run = batch is not None and jnp.ndim(env.obstacles) == 3
+    lead = (batch,) if per_run else ()
+    shape = jnp.shape(env.obstacles)
+    ok = len(shape) == 2 + len(lead) and shape[-1] == 2 and tuple(shape[: len(lead)]) == lead
+    n = shape[-2] if ok else None
+    goal_ok = ((2,),) if batch is None else ((2,), (batch, 2))
+    if jnp.shape(env.goal) not in goal_ok:
+        want = " or ".join(str(s) for s in goal_ok)
+        raise ValueError(f"{where}.goal must have shape {want}, got {jnp.shape(env.goal)}")
+    if n is None:
+        want = "(N, 2)" if batch is None else f"(N, 2) or ({batch}, N, 2)"
+        raise ValueError(f"{where}.obstacles must have shape {want}, got {shape}; build it with make_env")
+    for name in ("obstacle_radius", "obstacle_mask"):
+        x = getattr(env, name)
+        if x is not None and jnp.shape(x) != (*lead, n):
+            raise ValueError(f"{where}.{name} must have shape {(*lead, n)}, got {jnp.shape(x)}")
+    if jnp.shape(env.robot_radius) not in ((), lead):
+        raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
+
+
+def env_axes(env: Env) -> Env:
+    """``vmap`` in_axes of ``env``: 0 for a per-run field, None for a shared one (or a None mask).
+
+    A field is per run when it has one axis more than in a single run's
+    :class:`Env`: a (B, 2) goal; (B, N, 2) obstacles with (B, N) radii and mask;
+    a (B,) robot radius.
+    """
+    return Env._make(
+        None if x is None else (0 if jnp.ndim(x) > _SINGLE_RANK[k] else None) for k, x in zip(Env._fields, env)
+    )
+
+
+def batch_axes(params: Params, env: Env) -> tuple[Any, Any]:
+    """``vmap`` in_axes of ``params`` ((B,) leaves: 0, scalars: None) and ``env`` (:func:`env_axes`).
+
+    Returns a :class:`Params` and an :class:`Env` whose leaves are axes (0 or
+    None; a None mask stays None).
+    """
+    return Params._make(0 if jnp.ndim(x) == 1 else None for x in params), env_axes(env)
+
+
+def take(tree, axes, row):
+    """The leaves of ``tree`` whose axis is 0, at ``row``; the others as they are."""
+    return jax.tree.map(lambda x, ax: x if ax is None else x[row], tree, axes, is_leaf=lambda x: x is None)
+
+
+# Host-side layout (Envs of NumPy fields) --------------------------------------------------------------
+
+
+def host_env(env: Env, dtype) -> Any:  # an Env of NumPy fields
+    """``env`` with every field a NumPy array: floats in ``dtype``, the mask bool (None kept)."""
+
+    def host(x, field):
+        if x is None:
+            return None
+        return np.asarray(x, bool if field == "obstacle_mask" else dtype)
+
+    return Env._make(host(x, f) for x, f in zip(env, Env._fields))
+
+
+def is_per_world(env: Env, w: int) -> bool:
+    """Whether ``env`` holds ``w`` worlds (obstacles (w, N, 2)) rather than one shared world."""
+    return np.ndim(env.obstacles) == 3 and np.shape(env.obstacles)[0] == w
+
+
+def map_per_run(env: Env, fn: Callable) -> Any:  # an Env of NumPy fields
+    """``fn`` applied to the per-run fields of ``env`` (leading axis; see :func:`env_axes`), the shared ones kept."""
+    return Env._make(x if ax is None else fn(x) for x, ax in zip(env, env_axes(env)))
+
+
+def take_rows(env: Env, rows) -> Any:
+    """The rows ``rows`` of ``env``'s per-run fields; shared fields as they are."""
+    return map_per_run(env, lambda x: x[rows])
+
+
+def repeat_worlds(env: Env, k: int) -> Any:
+    """Each world's per-run fields repeated ``k`` times (world-major); shared fields as they are."""
+    return map_per_run(env, lambda x: np.repeat(x, k, axis=0))
+
+
+def broadcast_per_run(env: Env, r: int) -> Any:  # an Env of NumPy fields
+    """``env`` with every field per run: the shared ones broadcast to a leading axis of ``r`` (None kept)."""
+    return Env._make(
+        x if x is None or ax == 0 else np.broadcast_to(x, (r,) + np.shape(x)) for x, ax in zip(env, env_axes(env))
+    )
+
+
+def first_slots(env: Any, n: int) -> Any:  # an Env of NumPy fields, obstacles and mask per run
+    """``env`` with only its first ``n`` obstacle slots (per-run obstacles, radii and mask)."""
+    return env._replace(
+        obstacles=env.obstacles[:, :n],
+        obstacle_radius=env.obstacle_radius[:, :n],
+        obstacle_mask=env.obstacle_mask[:, :n],
+    )
+
+
+def mirror_worlds(env: Env, sy: np.ndarray, flip: np.ndarray) -> Any:
+    """``env`` (per run, leading axis R; NumPy) with the runs ``flip`` (R,) reflected about y = ``sy`` (R,).
+
+    Obstacles and goal are reflected (y -> 2 sy - y); radii and mask are as they are.
+    """
+
+    def reflect(y, axes):
+        f = flip.reshape((-1,) + (1,) * axes)
+        return np.where(f, 2 * sy.reshape((-1,) + (1,) * axes) - y, y)
+
+    obstacles = env.obstacles.copy()
+    obstacles[..., 1] = reflect(env.obstacles[..., 1], 1)
+    goal = env.goal.copy()
+    goal[:, 1] = reflect(env.goal[:, 1], 0)
+    return env._replace(goal=goal, obstacles=obstacles)
+
+
+def unmirror_paths(paths: np.ndarray, flip: np.ndarray, starts: np.ndarray) -> None:
+    """The paths ``paths`` (L, T, 2) of runs in mirrored worlds (``flip`` (L,)) reflected back about
+    their start's y (``starts`` (L, 2)), in place: the inverse of :func:`mirror_worlds` for a path."""
+    paths[flip, :, 1] = 2 * starts[flip, 1][:, None] - paths[flip, :, 1]

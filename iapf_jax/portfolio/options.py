@@ -1,0 +1,172 @@
+"""The portfolio's settings (:class:`PortfolioOptions`, :class:`PortfolioBatch`) and its result."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from ..layout import is_per_world
+from ..shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE
+from ..types import GAINS, Env, Params, Status
+
+__all__ = ["PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
+
+
+class PortfolioResult(NamedTuple):
+    """The winner of each of W worlds (NumPy arrays).
+
+    Attributes:
+      status: (W,) int32: REACHED when a collision-free path was found (a
+        reached run's shortcut, or its own path checked segment by segment);
+        COLLIDED when runs reached the goal but no collision-free path came of
+        them; else the status of gain set 0's run.
+      points: (W, size, 2) the winning polyline (shortcut, or the run's own
+        path resampled when shortcutting could not improve it), start first,
+        its last point within tol of the goal; the rest repeats the last point
+        (zeros where no path was found).
+      n_points: (W,) int32 vertices of the polyline.
+      length: (W,) polyline length (inf when no path was found).
+      d_trav: (W,) the winning run's own path length (D_trav).
+      winner: (W,) int32 index of the winning gain set (-1: none reached).
+      reached: (W, K) bool: which gain sets reached the goal.
+      steps: (W, K) int32 steps of every run.
+    """
+
+    status: np.ndarray
+    points: np.ndarray
+    n_points: np.ndarray
+    length: np.ndarray
+    d_trav: np.ndarray
+    winner: np.ndarray
+    reached: np.ndarray
+    steps: np.ndarray
+
+    def path(self, i: int) -> np.ndarray:
+        """(n_points[i], 2) the polyline of world ``i`` (empty where no path was found)."""
+        return np.asarray(self.points[i][: int(self.n_points[i])])
+
+    def record(self, i: int, start, goal, gains: Params, mirror) -> dict:
+        """A JSON-ready summary of world ``i``: status label, steps, E_rg, D_trav, length, the winning
+        gain set and whether it ran mirrored, the final point (None where not finite or no set won).
+
+        Args:
+          start, goal: (2,) the world's start and goal.
+          gains, mirror: the gain sets (a Params of (K,) arrays) and (K,) flags the portfolio ran.
+        """
+        poly = self.path(i)
+        won = int(self.winner[i])
+        final = poly[-1] if len(poly) else np.asarray(start)
+        return {
+            "status": Status(int(self.status[i])).label,
+            "steps": int(self.steps[i, won]) if won >= 0 else int(self.steps[i, 0]),
+            "e_rg": _finite(np.hypot(*(final - np.asarray(goal)))) if won >= 0 else None,
+            "d_trav": _finite(self.d_trav[i]),
+            "length": _finite(self.length[i]),
+            "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in _RECORD_GAINS} if won >= 0 else None,
+            "mirrored": bool(np.asarray(mirror)[won]) if won >= 0 else None,
+            "final": [float(final[0]), float(final[1])],
+        }
+
+
+# The gain-set fields a record names: the gains and the step length.
+_RECORD_GAINS = (*GAINS, "c")
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+@dataclasses.dataclass(frozen=True)
+class PortfolioOptions:
+    """Settings of :func:`plan_portfolio` (static).
+
+    Attributes:
+      top: reached runs per world shortcut (the shortest by D_trav);
+        the default, 4, is at least the 3 sets of the default portfolio, so
+        every reached run is, as it was trained.
+      size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`); every
+        candidate gets the first pass, and only each world's shortest after it
+        the further ``passes - 1`` (:func:`iapf_jax.shortcut.refine`).
+      shortcut: False keeps the runs' own paths (resampled to ``size`` points).
+    """
+
+    top: int = 4
+    size: int = DEFAULT_SIZE
+    passes: int = DEFAULT_PASSES
+    margin: float = DEFAULT_MARGIN
+    shortcut: bool = True
+
+    def __post_init__(self):
+        if self.top < 1 or self.passes < 1 or self.size < 2:
+            raise ValueError(
+                f"PortfolioOptions: top and passes must be >= 1 and size >= 2, got top={self.top}, "
+                f"passes={self.passes}, size={self.size}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class PortfolioBatch:
+    """How the portfolio lays its runs out over pools, devices and calls (the same result whatever they
+    are; speed and memory trade-offs, measured in docs/any-map.md, "The gain portfolio").
+
+    Attributes:
+      runs_per_device: on CPU host devices a batch is split over the devices from this many runs per
+        device (``plan_batch``'s own rule, 256, is for short runs; a portfolio's are long).
+      lanes, wide_from: pool width per device: ``lanes[0]``, or ``lanes[1]`` from ``wide_from`` runs
+        per device (narrow pools refill; a wide pool waits for its slowest run).
+      trace_segment: steps per block of the batch's trace (:func:`~iapf_jax.batch.plan_batch_traced`).
+      trace_blocks_per_run: trace blocks per run on average ...
+      trace_max_blocks: ... and at most this many per device; a run whose blocks did not fit is
+        recorded again (:func:`~iapf_jax.batch.record.record`).
+      max_worlds: most worlds per batch (each batch's paths fit its trace); more are planned in pieces.
+      buckets: obstacle counts worlds are padded to, each bucket planned apart (a padded obstacle
+        costs as much as a real one).
+    """
+
+    runs_per_device: int = 32
+    lanes: tuple[int, int] = (16, 32)
+    wide_from: int = 256
+    trace_segment: int = 16
+    trace_blocks_per_run: int = 16
+    trace_max_blocks: int = 1 << 18
+    max_worlds: int = 8192
+    buckets: tuple[int, ...] = (8, 16, 32, 64, 128, 256)
+
+    def devices(self, runs: int):
+        """The devices a batch of ``runs`` runs is split over (None: ``plan_batch``'s own choice)."""
+        devs = jax.devices()
+        split = len(devs) > 1 and devs[0].platform == "cpu" and runs >= self.runs_per_device * len(devs)
+        return tuple(devs) if split else None
+
+    def pool_lanes(self, runs_per_device: int) -> int:
+        """Pool width per device of a batch of ``runs_per_device`` runs per device."""
+        return self.lanes[runs_per_device >= self.wide_from]
+
+    def capacity(self, runs_per_device: int) -> int:
+        """Trace blocks per device of a batch of ``runs_per_device`` runs per device."""
+        return min(runs_per_device * self.trace_blocks_per_run, self.trace_max_blocks)
+
+    def split(self, env: Env, w: int) -> list[tuple[np.ndarray, int]]:
+        """(world indices, obstacle count) per bucket of the W worlds of ``env`` (real obstacles first in
+        every world), each bucket cut in pieces of at most ``max_worlds``."""
+        return [
+            (rows[lo : lo + self.max_worlds], n)
+            for rows, n in self.group(env, w)
+            for lo in range(0, len(rows), self.max_worlds)
+        ]
+
+    def group(self, env: Env, w: int) -> list[tuple[np.ndarray, int]]:
+        """(world indices, obstacle count) per bucket of worlds (real obstacles first in every world)."""
+        if not is_per_world(env, w) or env.obstacle_mask is None:
+            return [(np.arange(w), int(np.shape(env.obstacles)[-2]))]
+        mask = np.asarray(env.obstacle_mask)
+        n_max = mask.shape[1]
+        if not np.all(np.sort(~mask, axis=1, kind="stable") == ~mask):  # padding not last: keep one group
+            return [(np.arange(w), n_max)]
+        real = mask.sum(axis=1)
+        size = np.array([min(next((b for b in self.buckets if b >= r), n_max), n_max) for r in real])
+        return [(np.flatnonzero(size == s), int(s)) for s in np.unique(size)]

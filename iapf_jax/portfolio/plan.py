@@ -1,0 +1,156 @@
+"""``plan_portfolio`` and ``score_gains``: every world with every gain set, the shortest collision-free path."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..layout import first_slots, is_per_world, take_rows
+from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
+from .candidates import Stages, candidates
+from .defaults import PORTFOLIO_OPTIONS, default_gains, default_mirror
+from .options import PortfolioBatch, PortfolioOptions, PortfolioResult
+from .runs import host_inputs, mirror_flags, run_all
+
+__all__ = ["plan_portfolio", "score_gains"]
+
+
+def plan_portfolio(
+    starts: ArrayLike,
+    env: Env,
+    gains: Params | None = None,
+    options: Options = PORTFOLIO_OPTIONS,
+    settings: PortfolioOptions = PortfolioOptions(),
+    tol=None,
+    mirror=None,
+    *,
+    batch: PortfolioBatch = PortfolioBatch(),
+    stages: Stages = Stages(),
+) -> PortfolioResult:
+    """Plans each world with every gain set of ``gains`` and keeps the shortest collision-free path.
+
+    A mirrored set runs in the world reflected about the horizontal line
+    through its start (y -> 2 y_start - y: obstacles and goal), and its path is
+    reflected back. The auxiliary force v (eq 18) always turns the robot the
+    same way in the world's frame (towards -y at an obstacle ahead), so a
+    mirrored set goes round obstacles and along walls the other way: another
+    homotopy class for the same gains.
+
+    Every world's runs go in one batch that keeps their paths
+    (:func:`~iapf_jax.batch.plan_batch_traced`); the ``top`` shortest reached
+    runs of each world are shortcut (:mod:`iapf_jax.shortcut`; a run's own
+    path, where it is the answer itself, is checked segment by segment:
+    :mod:`iapf_jax.collision`), ranked after the shortcut's first pass, and
+    only the winner gets the further passes (:mod:`.candidates`).
+
+    Args:
+      starts: (2,) one start, or (W, 2) one per world.
+      env: one :class:`Env` for every start, or W worlds (:func:`~iapf_jax.layout.stack_envs`).
+      gains: a :class:`Params` of (K,) arrays (scalars are shared); None:
+        :func:`default_gains`.
+      options: the runs' options (:data:`PORTFOLIO_OPTIONS` by default: I-APF+, the trapped
+        test every 25 moves; ``record`` is ignored).
+      settings: :class:`PortfolioOptions`.
+      tol: (W,) goal tolerance per world, overriding ``gains.tol`` (None: the gains').
+      mirror: (K,) bool, which sets run mirrored; None: :func:`default_mirror`
+        with the default gains, no set mirrored with given ``gains``.
+      batch: :class:`PortfolioBatch`, how the runs are laid out (the same result, speed only).
+      stages: :class:`~.candidates.Stages`, the compiled pieces of the candidate stages.
+
+    Returns:
+      a :class:`PortfolioResult` (W = 1 for a single start).
+    """
+    starts = np.asarray(jnp.asarray(starts))
+    starts = starts[None] if starts.ndim == 1 else starts
+    if gains is None:  # the default portfolio, with its own mirror flags unless given
+        gains, mirror = default_gains(run_dtype(starts)), default_mirror() if mirror is None else mirror
+    starts, env, gains, tol = host_inputs(starts, env, gains, tol)
+    w = starts.shape[0]
+    mirror = mirror_flags(mirror, np.shape(gains.xi)[0])
+    # worlds of very different obstacle counts: each bucket padded to its own size (a padded obstacle
+    # costs as much as a real one); a bucket of many worlds in calls of at most batch.max_worlds
+    pieces = batch.split(env, w)
+    if len(pieces) == 1:
+        return _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages)
+    out: dict[str, np.ndarray] = {}
+    for rows, n in pieces:
+        sub = take_rows(env, rows)
+        if is_per_world(env, w) and env.obstacle_mask is not None:
+            sub = first_slots(sub, n)
+        part = _plan_bucket(
+            starts[rows], sub, gains, mirror, options, settings, None if tol is None else tol[rows], batch, stages
+        )
+        for f, x in zip(PortfolioResult._fields, part):
+            if f not in out:
+                out[f] = np.zeros((w,) + x.shape[1:], x.dtype)
+            out[f][rows] = x
+    return PortfolioResult(**out)
+
+
+def _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages) -> PortfolioResult:
+    """plan_portfolio of one bucket of worlds."""
+    w, k = starts.shape[0], np.shape(gains.xi)[0]
+    # 1. every world with every gain set, one batch (world-major: run w * k + j)
+    runs = run_all(starts, env, gains, mirror, options, tol, batch)
+    status = np.asarray(runs.result.status).reshape(w, k)
+    steps = np.asarray(runs.result.steps).reshape(w, k)
+    d_trav = np.asarray(runs.result.d_trav).reshape(w, k)
+    reached = status == Status.REACHED
+
+    # 2. the `top` shortest reached runs of each world: their paths shortcut (or checked, where kept as they are)
+    top = min(settings.top, k)
+    order = np.argsort(np.where(reached, d_trav, np.inf), axis=1, kind="stable")[:, :top]
+    rows = (np.arange(w)[:, None] * k + order).reshape(-1)
+    worlds = np.repeat(np.arange(w), top)
+    c = candidates(runs, env, rows, worlds, options, settings, stages, groups=worlds)
+    length = c.length.reshape(w, top)
+
+    # 3. the shortest per world
+    best = np.argmin(length, axis=1)
+    found = np.isfinite(length[np.arange(w), best])
+    pick = np.arange(w) * top + best
+    winner = np.where(found, order[np.arange(w), best], -1).astype(np.int32)
+    # no path: COLLIDED when runs reached the goal but no collision-free path came of them, else gain set 0's status
+    out_status = np.where(found, int(Status.REACHED), np.where(reached.any(axis=1), int(Status.COLLIDED), status[:, 0]))
+    return PortfolioResult(
+        status=out_status.astype(np.int32),
+        points=c.points.reshape(len(rows), settings.size, 2)[pick],
+        n_points=np.where(found, c.n_points[pick], 0).astype(np.int32),
+        length=np.where(found, length[np.arange(w), best], np.inf),
+        d_trav=np.where(found, d_trav[np.arange(w), np.maximum(winner, 0)], np.inf),
+        winner=winner,
+        reached=reached,
+        steps=steps,
+    )
+
+
+def score_gains(
+    starts,
+    env,
+    gains: Params,
+    options: Options = PORTFOLIO_OPTIONS,
+    settings: PortfolioOptions = PortfolioOptions(),
+    tol=None,
+    mirror=None,
+    with_steps: bool = False,
+    *,
+    batch: PortfolioBatch = PortfolioBatch(),
+    stages: Stages = Stages(),
+):
+    """(W, K) polyline length of every world with every gain set, each shortcut with every pass.
+
+    (:func:`plan_portfolio` gives the passes after the first only to each
+    world's shortest candidate after the first; its winner's length is this
+    one's for the same gain set.)
+
+    inf where the run did not reach the goal or no collision-free path came of
+    it. What ``benchmarks/portfolio_train.py`` chooses the default portfolio from.
+    With ``with_steps``, returns (length, steps): steps (W, K) int are the
+    moves of each run, reached or not (what the portfolio's batch pays for it).
+    """
+    starts, env, gains, tol = host_inputs(np.asarray(jnp.asarray(starts)), env, gains, tol)
+    w, k = starts.shape[0], np.shape(gains.xi)[0]
+    runs = run_all(starts, env, gains, mirror_flags(mirror, k), options, tol, batch)
+    rows = np.arange(w * k)
+    length = candidates(runs, env, rows, rows // k, options, settings, stages).length.reshape(w, k)
+    return (length, np.asarray(runs.result.steps).reshape(w, k)) if with_steps else length

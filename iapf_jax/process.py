@@ -1,0 +1,142 @@
+"""Process set-up: the XLA flags iapf-jax's programs run with, as named profiles (one home for them).
+
+XLA reads ``XLA_FLAGS`` once, when JAX starts its backend (the first
+computation), so a profile must be applied before that. The ``iapf`` command,
+the Dask workers, the benchmarks and the tests all apply one from here; a
+library user who wants what a command gets calls, before any JAX work::
+
+    import iapf_jax.process
+    iapf_jax.process.configure("best")    # what `iapf run --planner best` runs with
+    import iapf_jax as ia                 # ... then plan as usual
+
+The profiles (:data:`PROFILES`):
+
+- ``"paper"``: one host device per core (``plan_batch`` splits a batch over
+  them); in float64, code generation without FMA (``--xla_cpu_max_isa=AVX``):
+  XLA:CPU contracts a*b + c into an FMA in some vector widths and not in others,
+  so a run's last bit could depend on the batch it ran in; without FMA a run in
+  ``iapf sweep --precision float64`` equals the same run in ``iapf run`` bit for
+  bit (docs/performance.md). What ``iapf run``, ``reproduce``, ``sweep`` and
+  ``tune`` use.
+- ``"best"``: one host device per core, FMA kept in float64, and narrow while
+  loops compiled as one kernel each (:data:`SMALL_LOOP_OPTION`): what
+  ``iapf run --planner best`` uses. Its answer comes from its batch's own paths,
+  checked segment by segment, so the bit-for-bit equality with another batch
+  that the no-FMA rule buys is not needed (measured: docs/any-map.md).
+- ``"worker"``: one host device (a Dask worker is the unit of parallelism), in
+  float64 no FMA, as ``"paper"``; applied over the process's own flags.
+
+float32 work keeps FMA in every profile.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+__all__ = [
+    "PROFILES",
+    "SMALL_LOOP_BYTES",
+    "SMALL_LOOP_OPTION",
+    "Profile",
+    "backend_started",
+    "configure",
+    "hoist_small_loops",
+    "xla_flags",
+]
+
+# XLA:CPU compiles a while loop whose buffers total less than this many bytes (and that holds no sort,
+# custom call or scatter) into one kernel instead of dispatching each of its kernels per iteration; the
+# default threshold leaves the portfolio's narrow pools out
+# (measured: docs/any-map.md, "Results on the evaluation suite").
+SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
+SMALL_LOOP_BYTES = 16 << 20
+_DEVICES = "--xla_force_host_platform_device_count"
+_NO_FMA = ("--xla_cpu_max_isa", "AVX")
+
+
+@dataclasses.dataclass(frozen=True)
+class Profile:
+    """A set of XLA flags for a kind of work.
+
+    Attributes:
+      host_devices: CPU host devices; None: one per core.
+      fma: keep FMA in float64 code (False: ``--xla_cpu_max_isa=AVX`` for float64 work).
+      small_loops: the small-while-loop byte threshold to set (None: XLA's default).
+      override: replace flags the process already has (a worker's set-up); False keeps a user's own.
+    """
+
+    host_devices: int | None = None
+    fma: bool = False
+    small_loops: int | None = None
+    override: bool = False
+
+
+PROFILES = {
+    "paper": Profile(),
+    "best": Profile(fma=True, small_loops=SMALL_LOOP_BYTES),
+    "worker": Profile(host_devices=1, override=True),
+}
+
+
+def _set(flags: list[str], name: str, value: str, override: bool) -> list[str]:
+    if override:
+        return [f for f in flags if not f.startswith(name + "=")] + [f"{name}={value}"]
+    return flags if any(name in f for f in flags) else flags + [f"{name}={value}"]
+
+
+def _with_small_loops(flags: list[str], threshold: int) -> list[str]:
+    """``flags`` with :data:`SMALL_LOOP_OPTION` added to XLA's backend options, unless one is set."""
+    if any(SMALL_LOOP_OPTION in f for f in flags):
+        return flags
+    entry = f"{SMALL_LOOP_OPTION}={threshold}"
+    head = "--xla_backend_extra_options="
+    for i, part in enumerate(flags):
+        if part.startswith(head):  # the user's own backend options: ours appended
+            return flags[:i] + [f"{part},{entry}" if part != head else head + entry] + flags[i + 1 :]
+    return flags + [head + entry]
+
+
+def xla_flags(profile: str | Profile, precision: str | None, flags: str = "", host_devices: int | None = None) -> str:
+    """``flags`` (an ``XLA_FLAGS`` value) with the flags of ``profile`` for ``precision`` work added.
+
+    Args:
+      profile: a name of :data:`PROFILES`, or a :class:`Profile`.
+      precision: ``"float64"``, ``"float32"`` or None (no precision-specific flag).
+      flags: the flags there are (the user's own are kept unless the profile overrides).
+      host_devices: overrides the profile's device count.
+    """
+    p = PROFILES[profile] if isinstance(profile, str) else profile
+    out = flags.split()
+    devices = host_devices or p.host_devices or os.cpu_count() or 1
+    out = _set(out, _DEVICES, str(devices), p.override)
+    if precision == "float64" and not p.fma:
+        out = _set(out, *_NO_FMA, p.override)
+    if p.small_loops is not None:
+        out = _with_small_loops(out, p.small_loops)
+    return " ".join(out)
+
+
+def configure(profile: str | Profile = "paper", precision: str | None = "float64", host_devices: int | None = None):
+    """Applies ``profile`` to this process's ``XLA_FLAGS`` (see :func:`xla_flags`); call it before JAX's
+    first computation (:func:`backend_started` tells whether it is too late). Returns the flags set."""
+    if isinstance(profile, str) and profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r} (profiles: {', '.join(PROFILES)})")
+    os.environ["XLA_FLAGS"] = xla_flags(profile, precision, os.environ.get("XLA_FLAGS", ""), host_devices)
+    return os.environ["XLA_FLAGS"]
+
+
+def hoist_small_loops(threshold: int = SMALL_LOOP_BYTES) -> None:
+    """Adds :data:`SMALL_LOOP_OPTION` to XLA's backend options in ``XLA_FLAGS`` (before JAX starts its
+    backend), unless one is set: a user's own threshold and backend options are kept."""
+    os.environ["XLA_FLAGS"] = " ".join(_with_small_loops(os.environ.get("XLA_FLAGS", "").split(), threshold))
+
+
+def backend_started() -> bool:
+    """Whether JAX has started its backend in this process (``XLA_FLAGS`` then no longer takes effect)."""
+    try:
+        from jax._src import xla_bridge  # private: no public way to ask
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):
+        return False

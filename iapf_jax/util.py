@@ -1,0 +1,12 @@
+"""Small numerics shared by the package (jax-md's ``util.py`` habit): host-side integer helpers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["pow2"]
+
+
+def pow2(x) -> np.ndarray:
+    """``x`` (ints >= 1) rounded up to powers of two (NumPy, int64); 0 and below give 1."""
+    return 1 << np.ceil(np.log2(np.maximum(np.asarray(x), 1))).astype(np.int64)
