@@ -6,7 +6,8 @@
 Plans every world of a suite (default: the training suite of
 ``portfolio_train.py``, seed 7) with the default portfolio, in float64 as
 ``suite_bench.py``'s ``best`` does (``--precision float32``: as its
-``best_float32``), and times the three stages by wrapping
+``best_float32``), and times its stages (the batch, recording again, the checks, the shortcut passes)
+through its public seam ``iapf_jax.portfolio.Stages``, wrapping
 them (each call ``block_until_ready``-ed): the first call (compiles) and
 ``--repeats`` warm ones. Prints the success, the length / shortest path and
 the plans/s of the last call. ``--portfolio FILE:K`` times the first K sets
@@ -37,13 +38,8 @@ from iapf_jax.layout import stack_envs  # noqa: E402
 
 import harness  # noqa: E402  (host devices and x64 before JAX starts)
 
-STAGES = {
-    "batch": "plan_batch_traced",
-    "record": "_record",
-    "check": "_check",
-    "shortcut": "_shortcut_many",
-    "refine": "_refine_many",
-}
+# the portfolio's compiled pieces, timed through its public seam (iapf_jax.portfolio.Stages)
+STAGES = {"batch": "run", "record": "record", "check": "check", "shortcut": "shortcut", "refine": "refine"}
 
 
 def main(argv=None) -> int:
@@ -75,8 +71,8 @@ def main(argv=None) -> int:
 
         return call
 
-    for name, attr in STAGES.items():  # the module's own names, which plan_portfolio looks up at call time
-        setattr(pf, attr, timed(name, getattr(pf, attr)))
+    default = pf.Stages()
+    stages = pf.Stages(**{field: timed(name, getattr(default, field)) for name, field in STAGES.items()})
     worlds, index = read_suite(args.suite)
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
@@ -85,7 +81,7 @@ def main(argv=None) -> int:
     for rep in range(args.repeats + 1):
         spent.clear()
         t = time.perf_counter()
-        res = pf.plan_portfolio(starts, env, gains, opts, settings, mirror=mirror)
+        res = pf.plan_portfolio(starts, env, gains, opts, settings, mirror=mirror, stages=stages)
         total = time.perf_counter() - t
         parts = ", ".join(f"{k} {v:.2f} s" for k, v in spent.items())
         label = "first (compiles)" if rep == 0 else "warm"

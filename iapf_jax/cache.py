@@ -15,6 +15,14 @@ import jaxlib
 
 from ._version import __version__
 
+__all__ = [
+    "ENV_DIR",
+    "ENV_OFF",
+    "cache_disabled",
+    "default_cache_dir",
+    "enable_compilation_cache",
+]
+
 ENV_DIR = "IAPF_CACHE_DIR"  # where the cache lives (overrides the default)
 ENV_OFF = "IAPF_NO_CACHE"  # set (to anything but "" or "0") to switch the cache off
 

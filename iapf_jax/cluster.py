@@ -37,6 +37,29 @@ from . import process
 from ._version import __version__
 from .cache import enable_compilation_cache
 
+__all__ = [
+    "CallFailed",
+    "CallInfo",
+    "ClusterError",
+    "DASK_HINT",
+    "DaskExecutor",
+    "K",
+    "PROBE_S",
+    "RESIZE_S",
+    "SCHEMES",
+    "WINDOW_PER_THREAD",
+    "WorkerConfig",
+    "check_address",
+    "configure_worker",
+    "connect",
+    "local_client",
+    "probe_scheduler",
+    "remote_call",
+    "require_dask",
+    "submit_all",
+    "worker_threads",
+]
+
 K = TypeVar("K", bound=Hashable)
 DASK_HINT = "pip install 'iapf-jax[cluster]'"
 # Calls in flight per worker thread: enough that a worker never waits on the driver.
@@ -388,6 +411,42 @@ def check_address(address: str) -> str:
     return address
 
 
+# Seconds a tcp:// scheduler address has to send the first bytes of Dask's handshake (probe_scheduler).
+PROBE_S = 5.0
+# A Dask message starts with its frame count (little-endian uint64); a handshake has a few frames.
+_MAX_HANDSHAKE_FRAMES = 1024
+
+
+def probe_scheduler(address: str, timeout: float = PROBE_S) -> None:
+    """ClusterError unless something at the ``tcp://`` ``address`` accepts a connection and starts Dask's
+    handshake within ``timeout`` seconds (a Dask scheduler writes its handshake first; an HTTP server or a
+    port that never answers writes nothing, another protocol something that is no frame count). Other
+    schemes are left to Dask."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    scheme, loc = parse_address(address, strict=False)
+    if scheme != "tcp":
+        return
+    host, port = parse_host_port(loc)
+    where = f"no Dask scheduler answers at {address}"
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            sock.settimeout(timeout)
+            head = b""
+            while len(head) < 8:
+                got = sock.recv(8 - len(head))
+                if not got:
+                    raise ClusterError(f"{where}: it closed the connection without a Dask handshake")
+                head += got
+    except TimeoutError:
+        raise ClusterError(f"{where}: nothing came back within {timeout:g} s (is it a Dask scheduler?)") from None
+    except OSError as err:
+        raise ClusterError(f"{where}: {_reason(err)}") from None
+    frames = int.from_bytes(head, "little")
+    if not 0 < frames <= _MAX_HANDSHAKE_FRAMES:
+        raise ClusterError(f"{where}: it speaks another protocol (first bytes {head[:8]!r})")
+
+
 @contextlib.contextmanager
 def connect(address: str, timeout: float | None = None) -> Iterator[Any]:
     """``with connect("tcp://HOST:PORT") as client:`` a client of a running scheduler.
@@ -398,6 +457,7 @@ def connect(address: str, timeout: float | None = None) -> Iterator[Any]:
     """
     distributed = require_dask()
     check_address(address)
+    probe_scheduler(address, PROBE_S if timeout is None else min(timeout, PROBE_S))
     try:
         kwargs = {} if timeout is None else {"timeout": timeout}
         client = distributed.Client(address, set_as_default=False, **kwargs)

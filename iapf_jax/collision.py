@@ -13,6 +13,14 @@ import jax.numpy as jnp
 from .potentials import norm2
 from .types import Array, Env
 
+__all__ = [
+    "path_clearance",
+    "path_is_clear",
+    "polyline_length",
+    "segment_clearances",
+    "segments_clear",
+]
+
 
 def segment_clearances(a: Array, b: Array, env: Env) -> Array:
     """(N,) clearance of the segment a-b ((2,) each) to each obstacle: distance to its surface minus the robot radius.

@@ -22,17 +22,33 @@ import numpy as np
 
 from .types import Env, Params
 
+__all__ = [
+    "batch_axes",
+    "broadcast_per_run",
+    "check_env",
+    "check_env_values",
+    "env_axes",
+    "first_slots",
+    "host_env",
+    "is_per_world",
+    "make_env",
+    "map_per_run",
+    "mirror_worlds",
+    "pad_env",
+    "pad_host",
+    "repeat_worlds",
+    "stack_envs",
+    "take",
+    "take_rows",
+    "unmirror_paths",
+]
+
 # The rank of each field in a single run's Env; one more axis means one value per run.
 _SINGLE_RANK = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
 
 
 def _traced(env: Env) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in env if x is not None)
-
-
-def _on_host(env: Env) -> bool:
-    """Whether every field of ``env`` is a NumPy array (or None)."""
-    return all(x is None or isinstance(x, np.ndarray) for x in env)
 
 
 def _concrete(x) -> np.ndarray | None:
@@ -98,28 +114,51 @@ def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=N
     return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
 
 
-def pad_env(env: Env, n: int) -> Env:
-    """``env`` with its obstacles padded to ``n`` by entries that contribute nothing (``obstacle_mask``).
-
-    A run in the padded world is the run in ``env``, bit for bit. An env of
-    NumPy fields is padded in NumPy (no JAX program compiled for it); any
-    other in JAX. A mask is added even when nothing is padded (one pytree shape).
-    """
+def pad_host(env: Any, n: int) -> Any:  # an Env of NumPy padded fields
+    """:func:`pad_env` on the host: the obstacles, radii and mask of ``env`` (one world or stacked ones)
+    padded to ``n`` in NumPy (no JAX program is compiled); goal and robot radius as they are."""
     n_obs = np.shape(env.obstacles)[-2]
     if n < n_obs:
         raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
-    xp = np if _on_host(env) else jnp
-    obstacles = xp.asarray(env.obstacles)
+    obstacles = np.asarray(env.obstacles)
     lead = obstacles.shape[:-2]  # () for one world, (B,) for stacked ones
-    mask = xp.ones((*lead, n_obs), bool) if env.obstacle_mask is None else xp.asarray(env.obstacle_mask, bool)
+    mask = np.ones((*lead, n_obs), bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
     extra = n - n_obs
     return env._replace(
-        obstacles=xp.concatenate([obstacles, xp.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
-        obstacle_radius=xp.concatenate(
-            [xp.asarray(env.obstacle_radius), xp.zeros((*lead, extra), obstacles.dtype)], axis=-1
+        obstacles=np.concatenate([obstacles, np.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
+        obstacle_radius=np.concatenate(
+            [np.asarray(env.obstacle_radius), np.zeros((*lead, extra), obstacles.dtype)], axis=-1
         ),
-        obstacle_mask=xp.concatenate([mask, xp.zeros((*lead, extra), bool)], axis=-1),
+        obstacle_mask=np.concatenate([mask, np.zeros((*lead, extra), bool)], axis=-1),
     )
+
+
+def pad_env(env: Env, n: int) -> Env:
+    """``env`` with its obstacles padded to ``n`` by entries that contribute nothing (``obstacle_mask``).
+
+    A run in the padded world is the run in ``env``, bit for bit. The padded
+    fields are JAX arrays; a concrete world is padded on the host
+    (:func:`pad_host`, no JAX program per world shape), a traced one in JAX.
+    A mask is added even when nothing is padded (one pytree shape).
+    """
+    if not _traced(env):
+        host = pad_host(env, n)
+        return host._replace(**{f: jnp.asarray(getattr(host, f)) for f in _PADDED})
+    n_obs = jnp.shape(env.obstacles)[-2]
+    if n < n_obs:
+        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
+    obstacles = jnp.asarray(env.obstacles)
+    mask = jnp.ones(n_obs, bool) if env.obstacle_mask is None else jnp.asarray(env.obstacle_mask, bool)
+    extra = n - n_obs
+    return env._replace(
+        obstacles=jnp.concatenate([obstacles, jnp.zeros((extra, 2), obstacles.dtype)]),
+        obstacle_radius=jnp.concatenate([jnp.asarray(env.obstacle_radius), jnp.zeros(extra, obstacles.dtype)]),
+        obstacle_mask=jnp.concatenate([mask, jnp.zeros(extra, bool)]),
+    )
+
+
+# The fields padding changes.
+_PADDED = ("obstacles", "obstacle_radius", "obstacle_mask")
 
 
 def stack_envs(envs, n: int | None = None) -> Env:
@@ -134,11 +173,16 @@ def stack_envs(envs, n: int | None = None) -> Env:
     if not envs:
         raise ValueError("stack_envs: no worlds")
     n = max(np.shape(e.obstacles)[0] for e in envs) if n is None else n
-    if all(not _traced(e) for e in envs):
-        padded = [pad_env(Env._make(None if x is None else np.asarray(x) for x in e), n) for e in envs]
-        return jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs)), *padded)
-    padded = [pad_env(e, n) for e in envs]
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
+    if any(_traced(e) for e in envs):
+        padded = [pad_env(e, n) for e in envs]
+        return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *padded)
+
+    def stack(*xs):
+        if all(isinstance(x, np.ndarray) or (isinstance(x, jax.Array) and not x.weak_type) for x in xs):
+            return jnp.asarray(np.stack([np.asarray(x) for x in xs]))
+        return jnp.stack([jnp.asarray(x) for x in xs])  # Python scalars: JAX's weak types kept
+
+    return jax.tree.map(stack, *[pad_host(e, n) for e in envs])
 
 
 def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
@@ -166,6 +210,20 @@ def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
             raise ValueError(f"{where}.{name} must have shape {(*lead, n)}, got {jnp.shape(x)}")
     if jnp.shape(env.robot_radius) not in ((), lead):
         raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
+    check_env_values(env, where)
+
+
+def check_env_values(env: Env, where: str = "env") -> None:
+    """ValueError unless ``env``'s concrete radii are >= 0 (a negative radius would weaken the collision
+    test). Non-finite values are not refused here: a run with them stops INVALID, never reached."""
+    for name in ("obstacle_radius", "robot_radius"):
+        v = _concrete(getattr(env, name))
+        if v is None or v.size == 0:
+            continue
+        if v.dtype.kind not in "fiub":
+            raise ValueError(f"{where}.{name} must be real numbers, got dtype {v.dtype}")
+        if np.any(v < 0):
+            raise ValueError(f"{where}.{name} must be >= 0, got {float(v[v < 0].ravel()[0])}")
 
 
 def env_axes(env: Env) -> Env:

@@ -26,6 +26,14 @@ from jax.interpreters import ad, batching, mlir
 
 from .types import Options
 
+__all__ = [
+    "C",
+    "REVERSE_MODE_ERROR",
+    "checkpoint_block",
+    "no_reverse_mode",
+    "run_loop",
+]
+
 C = TypeVar("C")
 
 

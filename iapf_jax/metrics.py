@@ -52,6 +52,14 @@ from .loops import run_loop
 from .planner import check_inputs, is_running, make_stepper
 from .types import Array, Env, Options, Params, Status, as_dtype, literal_values
 
+__all__ = [
+    "Metrics",
+    "SmoothMetric",
+    "Smoothing",
+    "metric_grad",
+    "path_metrics",
+]
+
 # The fields of Metrics that have a useful derivative.
 SmoothMetric = Literal["arrival_length", "final_distance", "soft_clearance", "reach_margin", "reached_soft"]
 

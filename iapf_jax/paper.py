@@ -16,6 +16,17 @@ from .planner import plan
 from .potentials import iapf_potential, tapf_potential
 from .types import Options, Problem, Result, Status
 
+__all__ = [
+    "PAPER_MEANS",
+    "PAPER_TABLE3",
+    "VARIANTS",
+    "markdown_table",
+    "matches",
+    "run_all",
+    "surfaces",
+    "table_rows",
+]
+
 # Table III of the paper: steps, E_rg, D_trav (m is in the configs).
 PAPER_TABLE3 = {
     "e1": (1072, 0.0016, 10.72),

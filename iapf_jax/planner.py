@@ -14,15 +14,39 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import potentials as pot
 from .layout import check_env
 from .loops import run_loop
 from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_params
+
+__all__ = [
+    "PrecisionWarning",
+    "AuxRule",
+    "HeadingRule",
+    "MAX_PATH_POINTS",
+    "Rules",
+    "State",
+    "Stepper",
+    "as_start",
+    "aux_eq18",
+    "check_inputs",
+    "check_settings",
+    "force_terms",
+    "heading",
+    "is_running",
+    "make_stepper",
+    "plan",
+    "plan_path",
+    "stop_status",
+    "unit_heading",
+]
 
 # (F_x, F_y, F_rep,x, F_rep,y, params) -> v, the auxiliary force added to F_y (eq 19)
 AuxRule = Callable[[Array, Array, Array, Array, Params], Array]
@@ -77,8 +101,8 @@ def stop_status(
     """The stop rules, in one place: the int32 :class:`Status` at a visited point (RUNNING: move on).
 
     The first rule that holds decides: INVALID (not ``finite``: the position or
-    the force is NaN or inf; the masked distances would read 0 and fake an
-    arrival), REACHED (goal distance ``dgoal`` < tol), COLLIDED (``clearance``
+    the force is NaN or inf, or the clearance NaN; the masked distances would
+    read 0 and fake an arrival), REACHED (goal distance ``dgoal`` < tol), COLLIDED (``clearance``
     <= 0), TRAPPED (``trapped``, the window test), MAX_STEPS (``steps`` >=
     ``options.max_steps``). Written as nested ``where`` (elementwise, unlike
     ``jnp.select``'s argmax, so it fuses with the rest of the step).
@@ -247,8 +271,9 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             slot = jnp.arange(n_escape, dtype=jnp.int32) == jnp.minimum(n_virt, n_escape - 1)
             virt = jnp.where(escape & slot[:, None], jnp.stack([x, y]), virt)
             n_virt = n_virt + escape.astype(jnp.int32)
-        # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf))
-        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew)
+        # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf)); a NaN
+        # clearance (a NaN radius in a traced world) would switch the collision test off
+        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew) & ~jnp.isnan(clear)
         # the clearance test reads the running minimum: a run stops at its first point with clear <= 0, so for
         # a running lane min_clear <= 0 exactly when clear <= 0; reading one value keeps the 12 distances in one
         # fusion (XLA:CPU writes out an expensive op, here sqrt, that two fusions read)
@@ -324,6 +349,51 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
     return fx, fy, v, fynew, jnp.stack([rx, ry]), min_surface(q[0], q[1])
 
 
+def as_start(start, where: str = "start"):
+    """``start`` as an array (a list or tuple of numbers becomes one; JAX and NumPy arrays pass as they are).
+
+    Raises:
+      ValueError: not numbers.
+
+    Warns:
+      PrecisionWarning: a float dtype narrower than float32 (the run computes in it).
+    """
+    if isinstance(start, (list, tuple)):
+        if any(isinstance(v, (str, bytes)) or v is None for v in start):
+            raise ValueError(f"{where} must be numbers, got {start!r}")
+        try:
+            start = jnp.asarray(start)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where} must be numbers, got {start!r}") from None
+    if not hasattr(start, "dtype") or not hasattr(start, "shape"):
+        if isinstance(start, (int, float)) and not isinstance(start, bool):
+            raise ValueError(f"{where} must have shape (2,), got a number {start!r}")
+        raise ValueError(f"{where} must be an array of shape (2,), got {type(start).__name__}")
+    dtype = np.dtype(start.dtype)
+    if dtype.kind == "f" and dtype.itemsize < 4 or dtype.name == "bfloat16":
+        warnings.warn(
+            f"{where} has dtype {dtype.name}: the run computes in {dtype.name} (about 3 significant digits); "
+            "cast it to float32 or float64 for the paper's precision",
+            PrecisionWarning,
+            stacklevel=3,
+        )
+    elif dtype.kind not in "fiu":
+        raise ValueError(f"{where} must be real numbers, got dtype {dtype.name}")
+    return start
+
+
+class PrecisionWarning(UserWarning):
+    """A run in a precision lower than float32 (float16, bfloat16): it runs, and says so."""
+
+
+def check_settings(options, rules=None) -> None:
+    """ValueError unless ``options`` is an :class:`Options` (and ``rules``, when given, a :class:`Rules`)."""
+    if not isinstance(options, Options):
+        raise ValueError(f"options must be an iapf_jax.Options, got {type(options).__name__}")
+    if rules is not None and not isinstance(rules, Rules):
+        raise ValueError(f"rules must be an iapf_jax.planner.Rules, got {type(rules).__name__}")
+
+
 def check_inputs(start: Array, params: Params, env: Env) -> None:
     """ValueError unless ``start`` (2,), ``params`` and ``env`` are the inputs of one run.
 
@@ -339,7 +409,6 @@ def check_inputs(start: Array, params: Params, env: Env) -> None:
     check_env(env)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "rules"))
 def plan(start: Array, params: Params, env: Env, options: Options = Options(), rules: Rules = Rules()) -> Result:
     """Plans one path with the method of ``options`` (I-APF by default) from ``start`` (2,).
 
@@ -347,8 +416,10 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options(), r
     the run has REACHED the goal, COLLIDED, is TRAPPED or hit MAX_STEPS;
     otherwise it moves c along the heading of (F_x, F_ynew).
 
-    The float dtype of ``start`` sets the dtype of the whole run. ``plan`` is
-    jitted (``options`` and ``rules`` static); call it as it is, ``vmap`` it, or
+    The float dtype of ``start`` sets the dtype of the whole run (a list is an
+    array of JAX's default float). ``plan`` checks its inputs (a one-line
+    ValueError naming the argument), then runs a jitted program (``options`` and
+    ``rules`` static); call it as it is, ``vmap`` it, or
     nest it in your own ``jit``. ``options.loop`` picks the loop kind
     (:mod:`iapf_jax.loops`): the default ``"while"`` is forward-mode
     differentiable only (``jax.jvp``/``jacfwd``); ``"scan"`` and
@@ -365,7 +436,14 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options(), r
       a :class:`Result` of scalars (and (max_steps + 1, 2) / (max_steps, 4)
       buffers with ``options.record``).
     """
+    start = as_start(start)
+    check_settings(options, rules)
     check_inputs(start, params, env)
+    return _plan(start, params, env, options, rules)
+
+
+@functools.partial(jax.jit, static_argnames=("options", "rules"))
+def _plan(start: Array, params: Params, env: Env, options: Options, rules: Rules) -> Result:
     start, params, env = as_dtype(start, params, env)
     stepper = make_stepper(params, env, options, rules)
     return stepper.finish(run_loop(stepper.step, stepper.init(start), is_running, options))
@@ -396,6 +474,7 @@ def plan_path(
     Raises:
       ValueError: the run has more than ``max_points`` points.
     """
+    check_settings(options, rules)
     first = plan(start, params, env, dataclasses.replace(options, record=False), rules)
     k = int(first.steps)
     if k + 1 > max_points:

@@ -18,6 +18,24 @@ from matplotlib.patches import Circle
 from .io.atomic import atomic_path
 from .sweep.stats import aggregate as aggregate
 
+__all__ = [
+    "FIGURE_SUFFIXES",
+    "METRIC_LABELS",
+    "aggregate",
+    "draw_env",
+    "forces_figure",
+    "heatmap_figure",
+    "paths_figure",
+    "plot_forces",
+    "plot_paths",
+    "ratio_histogram_figure",
+    "runs_figure",
+    "save",
+    "starts_figure",
+    "success_curve_figure",
+    "surfaces_figure",
+]
+
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 METRIC_LABELS = {
     "success": "success rate (reached / runs)",

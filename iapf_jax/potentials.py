@@ -22,6 +22,40 @@ import jax.numpy as jnp
 
 from .types import Array, Env, Params
 
+__all__ = [
+    "ESCAPES",
+    "GOAL_FADE",
+    "METHODS",
+    "Method",
+    "TermFn",
+    "UNROLL_MAX",
+    "VIRTUAL_RADIUS",
+    "adaptive_gains",
+    "attractive_potential",
+    "get_method",
+    "goal_fade",
+    "iapf_potential",
+    "iapf_repulsive_force_eq22",
+    "iapf_repulsive_potential",
+    "iapf_repulsive_terms",
+    "norm2",
+    "obstacle_sum",
+    "potential",
+    "reciprocal",
+    "register_method",
+    "repulsive_fn",
+    "repulsive_potential",
+    "safe_mask",
+    "safe_norm",
+    "safe_sqrt",
+    "surface_distances",
+    "tapf_potential",
+    "tapf_repulsive_potential",
+    "tapf_repulsive_terms",
+    "unrolls",
+    "virtual_fn",
+]
+
 # Smallest surface distance used in 1/S terms: a robot closer than this is on the
 # obstacle (and the planner reports a collision), so the clamp never changes a
 # collision-free path.

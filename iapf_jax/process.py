@@ -6,7 +6,7 @@ the Dask workers, the benchmarks and the tests all apply one from here; a
 library user who wants what a command gets calls, before any JAX work::
 
     import iapf_jax.process
-    iapf_jax.process.configure("best")    # what `iapf run --planner best` runs with
+    iapf_jax.process.configure("best", "float64")  # what `iapf run --planner best` runs with
     import iapf_jax as ia                 # ... then plan as usual
 
 The profiles (:data:`PROFILES`):
@@ -79,22 +79,26 @@ PROFILES = {
 }
 
 
-def _set(flags: list[str], name: str, value: str, override: bool) -> list[str]:
+def _set(flags: str, name: str, value: str, override: bool) -> str:
+    """``flags`` with ``name=value``: replacing the flag's own entries (``override``), else added unless the
+    flag is there (the user's own flags kept as they were written)."""
     if override:
-        return [f for f in flags if not f.startswith(name + "=")] + [f"{name}={value}"]
-    return flags if any(name in f for f in flags) else flags + [f"{name}={value}"]
+        return " ".join([f for f in flags.split() if not f.startswith(name + "=")] + [f"{name}={value}"])
+    return flags if name in flags else f"{flags} {name}={value}".strip()
 
 
-def _with_small_loops(flags: list[str], threshold: int) -> list[str]:
+def _with_small_loops(flags: str, threshold: int) -> str:
     """``flags`` with :data:`SMALL_LOOP_OPTION` added to XLA's backend options, unless one is set."""
-    if any(SMALL_LOOP_OPTION in f for f in flags):
+    if SMALL_LOOP_OPTION in flags:
         return flags
     entry = f"{SMALL_LOOP_OPTION}={threshold}"
     head = "--xla_backend_extra_options="
-    for i, part in enumerate(flags):
+    parts = flags.split()
+    for i, part in enumerate(parts):
         if part.startswith(head):  # the user's own backend options: ours appended
-            return flags[:i] + [f"{part},{entry}" if part != head else head + entry] + flags[i + 1 :]
-    return flags + [head + entry]
+            parts[i] = f"{part},{entry}" if part != head else head + entry
+            return " ".join(parts)
+    return " ".join(parts + [head + entry])
 
 
 def xla_flags(profile: str | Profile, precision: str | None, flags: str = "", host_devices: int | None = None) -> str:
@@ -106,22 +110,25 @@ def xla_flags(profile: str | Profile, precision: str | None, flags: str = "", ho
       flags: the flags there are (the user's own are kept unless the profile overrides).
       host_devices: overrides the profile's device count.
     """
+    if isinstance(profile, str) and profile not in PROFILES:
+        raise ValueError(f"unknown profile {profile!r} (profiles: {', '.join(PROFILES)})")
     p = PROFILES[profile] if isinstance(profile, str) else profile
-    out = flags.split()
     devices = host_devices or p.host_devices or os.cpu_count() or 1
-    out = _set(out, _DEVICES, str(devices), p.override)
+    out = _set(flags, _DEVICES, str(devices), p.override)
     if precision == "float64" and not p.fma:
         out = _set(out, *_NO_FMA, p.override)
     if p.small_loops is not None:
         out = _with_small_loops(out, p.small_loops)
-    return " ".join(out)
+    return out
 
 
-def configure(profile: str | Profile = "paper", precision: str | None = "float64", host_devices: int | None = None):
+def configure(profile: str | Profile = "paper", precision: str | None = None, host_devices: int | None = None):
     """Applies ``profile`` to this process's ``XLA_FLAGS`` (see :func:`xla_flags`); call it before JAX's
-    first computation (:func:`backend_started` tells whether it is too late). Returns the flags set."""
-    if isinstance(profile, str) and profile not in PROFILES:
-        raise ValueError(f"unknown profile {profile!r} (profiles: {', '.join(PROFILES)})")
+    first computation (:func:`backend_started` tells whether it is too late). Returns the flags set.
+
+    ``precision="float64"`` adds the profile's float64 rule (``"paper"``: no FMA, so a run is the same bits
+    in any batch); None leaves FMA to XLA (what float32 work wants).
+    """
     os.environ["XLA_FLAGS"] = xla_flags(profile, precision, os.environ.get("XLA_FLAGS", ""), host_devices)
     return os.environ["XLA_FLAGS"]
 
@@ -129,7 +136,7 @@ def configure(profile: str | Profile = "paper", precision: str | None = "float64
 def hoist_small_loops(threshold: int = SMALL_LOOP_BYTES) -> None:
     """Adds :data:`SMALL_LOOP_OPTION` to XLA's backend options in ``XLA_FLAGS`` (before JAX starts its
     backend), unless one is set: a user's own threshold and backend options are kept."""
-    os.environ["XLA_FLAGS"] = " ".join(_with_small_loops(os.environ.get("XLA_FLAGS", "").split(), threshold))
+    os.environ["XLA_FLAGS"] = _with_small_loops(os.environ.get("XLA_FLAGS", ""), threshold)
 
 
 def backend_started() -> bool:

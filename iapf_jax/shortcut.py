@@ -22,6 +22,16 @@ from .collision import polyline_length, segments_clear
 from .potentials import norm2
 from .types import Array, Env
 
+__all__ = [
+    "DEFAULT_MARGIN",
+    "DEFAULT_PASSES",
+    "DEFAULT_SIZE",
+    "Shortcut",
+    "refine",
+    "resample",
+    "shortcut",
+]
+
 DEFAULT_SIZE = 128
 DEFAULT_PASSES = 3
 # Least clearance of a kept segment, in the units of the world (a segment that

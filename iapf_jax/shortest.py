@@ -19,6 +19,19 @@ from typing import NamedTuple
 
 import numpy as np
 
+__all__ = [
+    "DEFAULT_SIDES",
+    "GEOMETRY_HINT",
+    "GeometryUnavailable",
+    "MAX_SIDES",
+    "ShortestPath",
+    "disc_polygons",
+    "polygon_shortest_path",
+    "require_geometry",
+    "segment_disc_distances",
+    "shortest_path",
+]
+
 try:
     import networkx as nx
     import shapely
@@ -27,6 +40,8 @@ except ImportError:  # the optional geometry extra is not installed
 
 GEOMETRY_HINT = "pip install 'iapf-jax[geometry]'  (shapely and networkx)"
 DEFAULT_SIDES = 32
+# Most polygon sides: the visibility graph grows like (N sides)^2; 1024 sides bound the arcs to 5e-6.
+MAX_SIDES = 1024
 # Relative slack of the tangent test: a neighbour this close to the line counts as on it.
 _TANGENT_EPS = 1e-12
 
@@ -169,14 +184,14 @@ def shortest_path(start, goal, obstacles, robot_radius: float = 0.0, sides: int 
       start, goal: (2,) points.
       obstacles: (N, 3) ``[x, y, r]`` rows (``r = 0``: a point obstacle).
       robot_radius: inflates every disc; a disc of inflated radius 0 blocks nothing.
-      sides: vertices per polygon (>= 8).
+      sides: vertices per polygon (8..MAX_SIDES).
 
     Raises:
       GeometryUnavailable: shapely or networkx is not installed.
     """
     require_geometry()
-    if sides < 8:
-        raise ValueError(f"sides must be >= 8, got {sides}")
+    if not 8 <= sides <= MAX_SIDES:
+        raise ValueError(f"sides must be in 8..{MAX_SIDES}, got {sides}")
     obstacles = np.asarray(obstacles, float).reshape(-1, 3)
     rho = obstacles[:, 2] + float(robot_radius)
     real = rho > 0

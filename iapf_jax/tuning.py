@@ -36,6 +36,14 @@ from .batch import plan_batch
 from .metrics import Smoothing, path_metrics
 from .types import GAINS, Array, Env, Options, Params, Result, Status
 
+__all__ = [
+    "DEFAULT_LEARNING_RATE",
+    "GRID_RANGES",
+    "TuneResult",
+    "grid_values",
+    "tune",
+]
+
 # Log-spaced grid ranges of each gain (positive values only: the search is in log space).
 GRID_RANGES = {
     "xi": (0.05, 3.0),

@@ -18,6 +18,32 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+__all__ = [
+    "Array",
+    "ArrayLike",
+    "Engine",
+    "Env",
+    "ForceKind",
+    "GAINS",
+    "LoopKind",
+    "MAX_STEPS_LIMIT",
+    "ObstacleLoop",
+    "Options",
+    "POSITIVE",
+    "Params",
+    "Precision",
+    "Problem",
+    "Result",
+    "Status",
+    "as_dtype",
+    "check_params",
+    "finite_in",
+    "literal_values",
+    "param_bound_error",
+    "precision_error",
+    "run_dtype",
+]
+
 Array = jax.Array
 # What a pytree leaf may hold where it enters: a JAX or NumPy array, or a Python number.
 ArrayLike = jax.typing.ArrayLike

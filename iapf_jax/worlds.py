@@ -23,9 +23,25 @@ import numpy as np
 from .layout import make_env
 from .types import Env
 
+__all__ = [
+    "CLEARANCE",
+    "Draw",
+    "FAMILIES",
+    "FIELD",
+    "Family",
+    "MAX_SEED",
+    "World",
+    "generate",
+    "generate_world",
+    "register_family",
+]
+
 FIELD = 10.0  # the field is [0, FIELD] x [0, FIELD]
 CLEARANCE = 0.3  # least gap between the start or goal and any obstacle surface (robot radius included)
 _MAX_DRAWS = 1000  # tries per disc before a world is declared impossible (never reached by the families)
+
+# Largest seed and index: a suite's index table stores them as int64.
+MAX_SEED = 2**63 - 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -227,8 +243,8 @@ def generate_world(family: str, seed: int, index: int, robot_radius: float | Non
     fam = FAMILIES.get(family)
     if fam is None:
         raise ValueError(f"unknown family {family!r} (families: {', '.join(FAMILIES)})")
-    if seed < 0 or index < 0:
-        raise ValueError(f"seed and index must be >= 0, got seed={seed}, index={index}")
+    if not (0 <= seed <= MAX_SEED and 0 <= index <= MAX_SEED):
+        raise ValueError(f"seed and index must be in 0..2^63 - 1, got seed={seed}, index={index}")
     robot = fam.robot_radius if robot_radius is None else float(robot_radius)
     if not (np.isfinite(robot) and robot >= 0):
         raise ValueError(f"robot_radius must be finite and >= 0, got {robot_radius}")

@@ -115,3 +115,18 @@ def test_the_private_import_check_can_fail(tmp_path):
 def test_every_module_imports():
     for name in _all_modules():
         importlib.import_module(name)
+
+
+def test_every_implementation_module_says_what_it_exports():
+    # the core, io and plotting: an __all__ of names the module has (the command line is the application)
+    missing, wrong = [], []
+    for name in _all_modules():
+        if name == "iapf_jax" or ".cli" in name or name.endswith(("._version", ".io")):
+            continue
+        mod = importlib.import_module(name)
+        names = getattr(mod, "__all__", None)
+        if names is None:
+            missing.append(name)
+            continue
+        wrong += [f"{name}.{n}" for n in names if n.startswith("_") or not hasattr(mod, n)]
+    assert not missing and not wrong, (missing, wrong)

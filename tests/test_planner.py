@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -193,6 +194,7 @@ def test_half_precision_runs_in_its_own_dtype():
     # float16 has no complex type: the carried repulsion falls back to a (2,) stack
     p = _problem("e1")
     start = jnp.asarray([0.0, 5.0], jnp.float16)
-    res = jax.jit(ia.plan, static_argnames="options")(start, p.params, p.env, ia.Options())
+    with pytest.warns(ia.planner.PrecisionWarning, match="computes in float16"):  # it runs, and says so
+        res = jax.jit(ia.plan, static_argnames="options")(start, p.params, p.env, ia.Options())
     assert res.final.dtype == jnp.float16 and res.e_rg.dtype == jnp.float16
     assert int(res.status) in (Status.REACHED, Status.TRAPPED) and int(res.steps) > 0

@@ -1,4 +1,4 @@
-"""A broken run is never a success; bad input is refused at the door (issue 10: each case failed before its fix)."""
+"""A broken run is never a success; bad input is refused at the door (each case failed before its fix)."""
 
 import json
 import math
@@ -179,15 +179,19 @@ def _sweep(out, *extra):
             "--no-progress", "--out", str(out), *extra]  # fmt: skip
 
 
-def test_damaged_parts_are_run_again_on_resume(tmp_path, capsys, interrupt_sweep):
+def _interrupted(tmp_path, interrupt_sweep) -> tuple[Path, Path, Path]:
+    """(a whole sweep's table, the output of the same sweep killed after 2 chunks, its parts folder)."""
     ref = tmp_path / "ref.parquet"
     assert main(_sweep(ref)) == 0
-
     out = tmp_path / "out.parquet"
     interrupt_sweep(2)
     assert main(_sweep(out)) == 130
     interrupt_sweep()
-    parts = Path(str(out) + ".parts")
+    return ref, out, Path(str(out) + ".parts")
+
+
+def test_damaged_parts_are_run_again_on_resume(tmp_path, capsys, interrupt_sweep):
+    ref, out, parts = _interrupted(tmp_path, interrupt_sweep)
     first, second = sorted(parts.glob("chunk-*.parquet"))
     first.write_bytes(b"")  # 0 bytes
     second.write_bytes(second.read_bytes()[:100])  # truncated

@@ -247,7 +247,7 @@ def test_killed_sweep_leaves_parts_and_resumes_to_the_same_table(ref, tmp_path, 
 
 
 def test_a_dataset_folder_has_the_same_rows_resumes_and_replaces_only_a_dataset(ref, tmp_path, capsys, interrupt_sweep):
-    from iapf_jax.io.tables import DATASET_META, read_table
+    from iapf_jax.io.tables import DATASET_META, DATASET_PARTS, read_table
 
     out = tmp_path / "study"
     interrupt_sweep(2)
@@ -257,7 +257,9 @@ def test_a_dataset_folder_has_the_same_rows_resumes_and_replaces_only_a_dataset(
     capsys.readouterr()
     assert main(_sweep_argv(out, "--format", "dataset", "--resume")) == 0
     summary = capsys.readouterr().out
-    assert sorted(p.name for p in out.iterdir()) == [DATASET_META] + [f"chunk-{i:06d}.parquet" for i in range(4)]
+    assert sorted(p.name for p in out.iterdir()) == sorted([DATASET_META, DATASET_PARTS]) + [
+        f"chunk-{i:06d}.parquet" for i in range(4)
+    ]
     table, meta = read_table(out)
     assert table.equals(ref[1].replace_schema_metadata(None))  # the rows of the one-file table, in order
     assert meta["runs"] == 12 and meta["chunk"] == 4

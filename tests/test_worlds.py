@@ -99,3 +99,24 @@ def test_a_sweep_over_worlds_of_different_sizes_compiles_once_and_changes_no_run
     alone = [sw.run_sweep(p, spec, options=opts, chunk=4, dtype=np.float64) for p in (e1, e6)]
     for k in sw.METRICS:
         np.testing.assert_array_equal(both[k], np.concatenate([a[k] for a in alone]), err_msg=k)
+
+
+def test_host_padding_and_stacking_equal_the_traced_path():
+    # concrete worlds are padded and stacked in NumPy; traced ones in JAX: the same arrays, dtypes, weak types
+    envs = [
+        ia.make_env([10.0, 5.0], np.full((n, 3), [5.0, 5.0, 0.1]), robot_radius=r, dtype=jnp.float64)
+        for n, r in ((3, 0.1), (0, 0.0), (7, 0.2))
+    ]
+    envs.append(envs[0]._replace(robot_radius=0.05))  # a Python float field: weak-typed in JAX
+    eager = ia.stack_envs(envs, 9)
+    traced = jax.jit(lambda es: ia.stack_envs(es, 9))(envs)
+    for f in ia.Env._fields:
+        a, b = getattr(eager, f), getattr(traced, f)
+        assert isinstance(a, jax.Array) and a.dtype == b.dtype and a.weak_type == b.weak_type, f
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f)
+    one = ia.pad_env(envs[0], 5)
+    one_traced = jax.jit(lambda e: ia.pad_env(e, 5))(envs[0])
+    for f in ia.Env._fields:
+        a, b = getattr(one, f), getattr(one_traced, f)
+        assert isinstance(a, jax.Array) and a.dtype == b.dtype, f
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f)

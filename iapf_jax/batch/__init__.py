@@ -25,7 +25,7 @@ import numpy as np
 
 from ..layout import batch_axes, check_env
 from ..loops import no_reverse_mode
-from ..planner import Rules, plan
+from ..planner import Rules, as_start, check_settings, plan
 from ..types import (
     Array,
     ArrayLike,
@@ -49,6 +49,22 @@ from .trace import Trace as Trace
 from .trace import blocks_needed as blocks_needed
 from .trace import host_trace as host_trace
 from .trace import trace_paths as trace_paths
+
+__all__ = [
+    "BatchStats",
+    "HostTrace",
+    "Trace",
+    "auto_lanes",
+    "auto_segment",
+    "batch_devices",
+    "blocks_needed",
+    "host_trace",
+    "lane_utilisation",
+    "plan_batch",
+    "plan_batch_stats",
+    "plan_batch_traced",
+    "trace_paths",
+]
 
 # Below this many runs per device the batch stays on one device (measured, E6
 # float32, 2 host devices on 2 cores: two devices ran at 0.5x one at 128 runs,
@@ -80,6 +96,8 @@ def lane_utilisation(result: Result, stats: BatchStats) -> float:
 
 
 def _check(starts, params: Params, env: Env) -> int:
+    if not hasattr(starts, "shape"):
+        raise ValueError(f"starts must be an array of shape (B, 2), got {type(starts).__name__}")
     if jnp.ndim(starts) != 2 or jnp.shape(starts)[1] != 2:
         raise ValueError(f"starts must have shape (B, 2), got {jnp.shape(starts)}; for one start use plan")
     if jnp.iscomplexobj(starts):
@@ -168,7 +186,7 @@ def plan_batch_stats(
     For ``engine="vmap"`` the stats count the batched ``while_loop``'s
     iterations (the slowest run's steps + 1) over all B lanes.
     """
-    args = _settings(starts, params, env, options, engine, lanes, segment, devices, valid)
+    args = _settings(starts, params, env, options, engine, lanes, segment, devices, valid, rules)
     res, stats, _ = _plan_batch_stats(*args, rules, 0)
     return res, stats
 
@@ -209,7 +227,7 @@ def plan_batch_traced(
         raise ValueError(f"capacity must be positive, got {capacity}")
     if jnp.shape(starts)[0] == 0:
         raise ValueError("plan_batch_traced needs at least one run")
-    args = _settings(starts, params, env, options, "pool", lanes, segment, devices, valid)
+    args = _settings(starts, params, env, options, "pool", lanes, segment, devices, valid, rules)
     return _plan_batch_stats(*args, rules, int(capacity))
 
 
@@ -220,10 +238,13 @@ def batch_devices(b: int, devices=None) -> tuple:
     return devs[:1] if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs) else devs
 
 
-def _settings(starts, params, env, options, engine, lanes, segment, devices, valid):
+def _settings(starts, params, env, options, engine, lanes, segment, devices, valid, rules=None):
     """The checked arguments of :func:`_plan_batch_stats` before ``rules`` (engine settings resolved)."""
     if engine not in literal_values(Engine):
         raise ValueError(f"engine must be one of {'|'.join(literal_values(Engine))}, got {engine!r}")
+    check_settings(options, rules)
+    if isinstance(starts, (list, tuple)):
+        starts = as_start(starts, "starts")
     b = _check(starts, params, env)
     n_obs = jnp.shape(env.obstacles)[-2]
     devs = batch_devices(b, devices)
@@ -234,6 +255,12 @@ def _settings(starts, params, env, options, engine, lanes, segment, devices, val
     if lanes < 1 or segment < 1:
         raise ValueError("lanes and segment must be positive")
     valid = b if valid is None else valid
+    if not isinstance(valid, jax.core.Tracer):
+        v = np.asarray(valid)
+        if isinstance(valid, bool) or v.ndim != 0 or v.dtype.kind not in "iu":
+            raise ValueError(f"valid must be an int (the real rows), got {valid!r}")
+        if not 0 <= int(valid) <= b:
+            raise ValueError(f"valid must be in 0..{b} (the real rows of {b}), got {int(valid)}")
     # a host int32 (no eager conversion program to compile), or the traced value inside a user's jit
     valid = jnp.asarray(valid, jnp.int32) if isinstance(valid, jax.core.Tracer) else np.int32(valid)
     return starts, params, env, valid, options, engine, lanes, segment, devs

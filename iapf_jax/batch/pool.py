@@ -23,6 +23,14 @@ from ..planner import Rules, State, make_stepper
 from ..types import Array, Env, Options, Params, Result, Status
 from .trace import Trace
 
+__all__ = [
+    "auto_lanes",
+    "auto_segment",
+    "run_pool",
+    "stage_widths",
+    "traced_segment",
+]
+
 # Pool width per device: the unrolled pool is flat over a wide range of widths; the vectorised (lanes, N)
 # form slows down above about 1,536 elements (measured: docs/performance.md, "What made the step fast": pool width).
 _UNROLLED_LANES = 1024
@@ -37,7 +45,7 @@ _MAX_LANES = 512
 # lane (the new runs' first force evaluation, the result scatter), so the best
 # segment grows like sqrt(run length); runs are at most max_steps + 1 long.
 _SEGMENT_MIN, _SEGMENT_MAX = 16, 64
-# The tail stage of the pool (see ``pool``) is this many times narrower than the first, and at least 16
+# The tail stage of the pool (see :func:`run_pool`) is this many times narrower than the first, and at least 16
 # lanes wide: each stage is a compiled copy of the step, and one tail stage keeps most of what more stages
 # bought (measured: docs/performance.md, "The fast path" and "Where the compile time goes").
 _TAIL_RATIO = 4

@@ -26,6 +26,21 @@ from ..planner import Rules
 from ..types import Array, Env, Options, Params, Result
 from .pool import run_pool
 
+__all__ = [
+    "AXIS",
+    "Field",
+    "deal",
+    "mesh",
+    "pack",
+    "place",
+    "sharded_pool",
+    "spec",
+    "split_devices",
+    "split_map",
+    "undeal",
+    "unpack",
+]
+
 # The mesh axis every split of the package runs over.
 AXIS = "runs"
 # A chunk of per-lane work is split over the devices from this many lanes per device (see split_devices).
@@ -158,9 +173,6 @@ def sharded_pool(
     # device i holds rows i, i + d, ...: those below ``valid`` are (valid - i + d - 1) // d of them
     n_valid = jnp.maximum((valid - jnp.arange(d, dtype=jnp.int32) + d - 1) // d, 0).astype(jnp.int32)
 
-    def spec_of(batched):
-        return P(AXIS) if batched else P()
-
     def local(starts, params, e, n_valid):
         def sq(x, bx):
             return x[0] if bx else x
@@ -178,7 +190,12 @@ def sharded_pool(
     fn = jax.shard_map(
         local,
         mesh=mesh(tuple(devs)),
-        in_specs=(P(AXIS), Params(*(spec_of(bx) for bx in p_b)), Env._make(spec_of(bx) for bx in e_b), P(AXIS)),
+        in_specs=(
+            P(AXIS),
+            Params._make(spec(0 if bx else None) for bx in p_b),
+            Env._make(spec(0 if bx else None) for bx in e_b),
+            P(AXIS),
+        ),
         out_specs=(P(AXIS), P(AXIS), P(AXIS), P(AXIS)),
         check_vma=False,  # no collectives: each device runs its own pool
     )

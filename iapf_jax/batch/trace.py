@@ -14,6 +14,14 @@ import numpy as np
 
 from ..types import Array
 
+__all__ = [
+    "HostTrace",
+    "Trace",
+    "blocks_needed",
+    "host_trace",
+    "trace_paths",
+]
+
 
 class Trace(NamedTuple):
     """The positions a pool's runs visited, in blocks of one segment.

@@ -18,6 +18,7 @@ from ..plotting import FIGURE_SUFFIXES
 from ..potentials import METHODS
 from ..sweep import SweepError
 from ..types import Status
+from ..util import finite_or_none as finite_or_none  # re-exported: the verbs import it from here
 
 
 class UsageError(Exception):
@@ -87,14 +88,18 @@ def check_output_path(path, flag: str, folder: bool = False) -> None:
     if folder:
         if path.exists() and not path.is_dir():
             raise UsageError(f"{flag} {path}: exists and is not a folder")
-        return
-    if path.is_dir():
+        if path.is_dir():  # its files go in it
+            if not os.access(path, os.W_OK | os.X_OK):
+                raise UsageError(f"{flag} {path}: is not a writable folder")
+            return
+    elif path.is_dir():
         raise UsageError(f"{flag} {path}: is a folder, expected a file name")
     parent_dir = path.parent
     while not parent_dir.exists() and parent_dir != parent_dir.parent:
         parent_dir = parent_dir.parent
     if not parent_dir.is_dir() or not os.access(parent_dir, os.W_OK):
-        raise UsageError(f"{flag} {path}: cannot create a file there ({parent_dir} is not a writable folder)")
+        what = "a folder" if folder else "a file"
+        raise UsageError(f"{flag} {path}: cannot create {what} there ({parent_dir} is not a writable folder)")
 
 
 def check_figure_path(path, flag: str) -> Path:
@@ -126,12 +131,6 @@ def format_table(rows: list[dict], cols: list[str]) -> str:
         return "  ".join(v.rjust(w) for v, w in zip(vals, widths))
 
     return "\n".join([line(cols), line(["-" * w for w in widths])] + [line(r) for r in cells])
-
-
-def finite_or_none(x) -> float | None:
-    """``float(x)``, or None where it is not finite (JSON has no inf or NaN)."""
-    x = float(x)
-    return x if np.isfinite(x) else None
 
 
 def _json_safe(obj):

@@ -136,7 +136,7 @@ def _run_best(args, problems):
             "planner": "best",
             "method": "iapf_plus",
             "precision": args.precision,
-            **res.record(i, prob.start, prob.env.goal, gains, mirror),
+            **res.record(i, prob.env.goal, gains, mirror),
         }
         if args.path:
             row["path"] = poly.tolist()

@@ -6,8 +6,8 @@ import sys
 import time
 
 from ..io.suite import write_suite
-from ..shortest import DEFAULT_SIDES, GeometryUnavailable, require_geometry
-from ..worlds import FAMILIES, generate
+from ..shortest import DEFAULT_SIDES, MAX_SIDES, GeometryUnavailable, require_geometry
+from ..worlds import FAMILIES, MAX_SEED, generate
 from .common import UsageError, add_cache, check_output_path, parent
 
 # At most this many worlds per family in one call (the folder holds one file per world).
@@ -66,12 +66,12 @@ def main_generate(args) -> int:
     families = parse_families(args.families)
     if not 1 <= args.n <= MAX_WORLDS:
         raise UsageError(f"--n {args.n}: must be in 1..{MAX_WORLDS:,}")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed}: must be >= 0")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed {args.seed}: must be >= 0 and <= {MAX_SEED} (2^63 - 1)")
     if args.robot_radius is not None and not (0 <= args.robot_radius < 5):
         raise UsageError(f"--robot-radius {args.robot_radius}: must be in [0, 5)")
-    if args.sides < 8:
-        raise UsageError(f"--sides {args.sides}: must be >= 8")
+    if not 8 <= args.sides <= MAX_SIDES:
+        raise UsageError(f"--sides {args.sides}: must be >= 8 and <= {MAX_SIDES}")
     check_output_path(args.out, "--out", folder=True)
     if not args.no_shortest:
         try:

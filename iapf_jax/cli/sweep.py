@@ -154,6 +154,11 @@ def _already_done(out: Path, store: SweepStore) -> int:
             f"--resume: {out} is written, and a {format_for(out).name} table keeps no record of the sweep that "
             f"wrote it, so it cannot be checked (no {store.parts} to resume); drop --resume to run it again"
         )
+    if found is Finished.DAMAGED:
+        raise UsageError(
+            f"--resume: {out} is this sweep's dataset, damaged (a part missing or cut short; its parts are gone, "
+            "so there is nothing to resume); drop --resume to run the sweep again"
+        )
     if found is not Finished.SAME:
         raise UsageError(
             f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "

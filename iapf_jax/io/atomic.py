@@ -6,6 +6,13 @@ import contextlib
 import os
 from pathlib import Path
 
+__all__ = [
+    "atomic_path",
+    "atomic_write_bytes",
+    "process_alive",
+    "remove_stale_temporaries",
+]
+
 
 @contextlib.contextmanager
 def atomic_path(path):
@@ -58,7 +65,7 @@ def process_alive(pid: int) -> bool:
     """Whether a process with this pid exists (on this machine)."""
     try:
         os.kill(pid, 0)
-    except ProcessLookupError:
+    except (ProcessLookupError, OverflowError):  # none, or a number no pid can be
         return False
     except PermissionError:
         return True

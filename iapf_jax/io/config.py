@@ -39,6 +39,18 @@ from ..layout import make_env
 from ..paper import PAPER_TABLE3
 from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, Env, Params, Problem, param_bound_error, precision_error
 
+__all__ = [
+    "ConfigError",
+    "check_goal",
+    "check_start",
+    "config_dir",
+    "config_dir_default",
+    "dump_config",
+    "load_config",
+    "load_paper_problems",
+    "problem_from_dict",
+]
+
 
 class ConfigError(ValueError):
     """A config is unreadable or invalid; ``str(err)`` is one line naming file and key."""

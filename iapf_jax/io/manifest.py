@@ -18,7 +18,13 @@ from pathlib import Path
 from ..sweep import SweepSpec
 from ..types import Options
 from .store import config_digest
-from .tables import FORMATS, TableError, format_for, read_metadata
+from .tables import FORMATS, TableError, check_dataset, format_for, read_metadata
+
+__all__ = [
+    "Finished",
+    "finished_table",
+    "sweep_manifest",
+]
 
 
 class Finished(enum.Enum):
@@ -27,6 +33,7 @@ class Finished(enum.Enum):
     SAME = "same"  # this sweep's finished table (its manifest matches)
     OTHER = "other"  # another sweep's, no sweep's, or unreadable
     UNRECORDED = "unrecorded"  # a format that keeps no manifest (CSV): it cannot be checked
+    DAMAGED = "damaged"  # this sweep's dataset, with a part missing, extra or cut short
 
 
 def sweep_manifest(
@@ -66,6 +73,11 @@ def finished_table(out, manifest: dict) -> Finished:
         meta, readable = read_metadata(out), True
     except TableError:
         meta, readable = None, False
+    if readable and meta == manifest and out.is_dir():
+        try:
+            check_dataset(out)  # every part there, with its rows (the footers only)
+        except TableError:
+            return Finished.DAMAGED
     if readable and meta is None and not out.is_dir() and not FORMATS[format_for(out).name].metadata:
         return Finished.UNRECORDED
     if not readable or meta != manifest:

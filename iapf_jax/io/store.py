@@ -27,7 +27,18 @@ import pyarrow.parquet as pq
 
 from ..sweep import METRICS, SUMMARY_IN_MEMORY, Chunk, Columns, summarize_pieces
 from .atomic import atomic_write_bytes, remove_stale_temporaries
-from .tables import DATASET, DATASET_META, columns_to_table, status_codes, write_tables
+from .tables import DATASET, DATASET_META, DATASET_PARTS, check_dataset, columns_to_table, status_codes, write_tables
+
+__all__ = [
+    "MANIFEST_VERSION",
+    "StoreError",
+    "SweepStore",
+    "config_digest",
+    "encode_part",
+    "read_part",
+    "summarize_files",
+    "summarize_table",
+]
 
 MANIFEST_VERSION = 2  # 2: status stored as labels
 _DIGEST_KEY = b"iapf_manifest_sha256"
@@ -42,8 +53,13 @@ def encode_part(cols: Columns, digest: bytes) -> bytes:
     table = columns_to_table(cols)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), _DIGEST_KEY: digest})
     sink = pa.BufferOutputStream()
-    pq.write_table(table, sink)
+    pq.write_table(table, sink, write_page_checksum=True)  # a flipped byte in the data is caught on reading
     return sink.getvalue().to_pybytes()
+
+
+def read_part(path) -> pa.Table:
+    """A part's table, every page checked against its checksum (ArrowInvalid or OSError when damaged)."""
+    return pq.read_table(path, page_checksum_verification=True)
 
 
 def config_digest(path) -> str:
@@ -145,16 +161,15 @@ class SweepStore:
         return self.parts / f"chunk-{ch.position:06d}.parquet"
 
     def _valid(self, ch: Chunk) -> bool:
-        path = self.part(ch)
+        """The part of ``ch`` is readable (every page's checksum), has its rows, columns and manifest digest."""
         try:
-            meta = pq.read_metadata(path)
-            schema = pq.read_schema(path)
+            table = read_part(self.part(ch))
         except (OSError, pa.ArrowInvalid):
             return False
         return (
-            meta.num_rows == ch.hi - ch.lo
-            and (schema.metadata or {}).get(_DIGEST_KEY) == self.digest
-            and set(METRICS) <= set(schema.names)
+            table.num_rows == ch.hi - ch.lo
+            and (table.schema.metadata or {}).get(_DIGEST_KEY) == self.digest
+            and set(METRICS) <= set(table.schema.names)
         )
 
     def has(self, ch: Chunk) -> bool:
@@ -203,7 +218,14 @@ class SweepStore:
 
         def tables() -> Iterator[pa.Table]:
             for ch in chunks:
-                t = pq.read_table(self.part(ch))
+                try:
+                    t = read_part(self.part(ch))
+                except (OSError, pa.ArrowInvalid) as err:  # damaged since it was checked
+                    self.part(ch).unlink(missing_ok=True)
+                    raise StoreError(
+                        f"{self.part(ch)}: damaged ({str(err).splitlines()[0]}); removed, so --resume runs its chunk "
+                        f"again (the other parts are in {self.parts})"
+                    ) from None
                 yield t.replace_schema_metadata(
                     {k: v for k, v in (t.schema.metadata or {}).items() if k != _DIGEST_KEY}
                 )
@@ -212,18 +234,21 @@ class SweepStore:
             write_tables(tables(), self.out, fmt, metadata=self.manifest)
         summary = summarize_files([self.part(ch) for ch in chunks])
         if fmt == DATASET:
-            self._become_dataset()
+            self._become_dataset(chunks)
         else:
             self.close()
             shutil.rmtree(self.parts)
         return summary
 
-    def _become_dataset(self) -> None:
-        """The parts folder, renamed to ``out``: a folder of Parquet parts in run order and its manifest.
+    def _become_dataset(self, chunks: Sequence[Chunk]) -> None:
+        """The parts folder, renamed to ``out``: a folder of Parquet parts in run order, its manifest and its
+        part list (:data:`~iapf_jax.io.tables.DATASET_PARTS`: each part's rows, checked by every reader).
 
         An older dataset at ``out`` is moved aside first and removed after, so
         ``out`` is always a whole dataset or briefly absent, never a mixture.
         """
+        parts = {self.part(ch).name: ch.hi - ch.lo for ch in chunks}
+        atomic_write_bytes(self.parts / DATASET_PARTS, json.dumps(parts, indent=0).encode())
         atomic_write_bytes(self.parts / DATASET_META, json.dumps(self.manifest, indent=1).encode())
         (self.parts / "manifest.json").unlink()
         (self.parts / "lock").unlink()
@@ -251,4 +276,4 @@ def summarize_files(files: Sequence[Path], in_memory: int = SUMMARY_IN_MEMORY) -
 def summarize_table(path, in_memory: int = SUMMARY_IN_MEMORY) -> dict:
     """The summary of a written Parquet results table (or dataset folder), read a row group at a time."""
     path = Path(path)
-    return summarize_files(sorted(path.glob("*.parquet")) if path.is_dir() else [path], in_memory)
+    return summarize_files(check_dataset(path) if path.is_dir() else [path], in_memory)

@@ -13,6 +13,7 @@ built in a temporary folder beside ``DIR`` and renamed onto it.
 
 from __future__ import annotations
 
+import glob
 import math
 import os
 import shutil
@@ -26,8 +27,24 @@ import numpy as np
 from ..shortest import DEFAULT_SIDES, ShortestPath, shortest_path
 from ..types import Env, Params, Problem
 from ..worlds import World
+from .atomic import process_alive
 from .config import ConfigError, config_dir, dump_config, load_config
 from .tables import read_table, write_table
+
+__all__ = [
+    "INDEX_COLUMNS",
+    "INDEX_STEM",
+    "WORLDS",
+    "default_problem_settings",
+    "index_path",
+    "index_row",
+    "load_world",
+    "read_suite",
+    "remove_stale_folders",
+    "world_problem",
+    "world_toml",
+    "write_suite",
+]
 
 WORLDS = "worlds"
 INDEX_STEM = "index"
@@ -167,6 +184,7 @@ def write_suite(
     ext = ".csv" if fmt == "csv" else ".parquet"
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
+    remove_stale_folders(out)
     (tmp / WORLDS).mkdir(parents=True)
     t0 = time.perf_counter()
     try:
@@ -189,6 +207,20 @@ def write_suite(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out / f"{INDEX_STEM}{ext}"
+
+
+def remove_stale_folders(out) -> list[Path]:
+    """Removes the temporary folders ``.<out>.tmp-PID`` beside ``out`` that a killed run left (its process is
+    gone: Ctrl-C and SIGTERM end the command at once); returns them. A live process's folder is kept."""
+    out = Path(out)
+    removed = []
+    for tmp in out.parent.glob(f".{glob.escape(out.name)}.tmp-*"):
+        pid = tmp.name.rpartition("-")[2]
+        if not pid.isdigit() or process_alive(int(pid)):
+            continue
+        shutil.rmtree(tmp, ignore_errors=True)
+        removed.append(tmp)
+    return removed
 
 
 def index_path(suite) -> Path:

@@ -22,6 +22,29 @@ import pyarrow.parquet as pq
 from ..types import Status
 from .atomic import atomic_path
 
+__all__ = [
+    "DATASET",
+    "DATASET_META",
+    "DATASET_PARTS",
+    "FORMATS",
+    "META_KEY",
+    "STATUS_TYPE",
+    "TableError",
+    "TableFormat",
+    "check_dataset",
+    "column",
+    "columns_to_table",
+    "format_for",
+    "is_dataset",
+    "read_metadata",
+    "read_table",
+    "register_format",
+    "status_array",
+    "status_codes",
+    "write_table",
+    "write_tables",
+]
+
 # The Parquet schema-metadata key under which a sweep stores its manifest.
 META_KEY = b"iapf_sweep"
 # A sweep's table as a folder of Parquet parts (``iapf sweep --format dataset``): the parts folder
@@ -29,6 +52,8 @@ META_KEY = b"iapf_sweep"
 # (pyarrow's dataset reader skips names that start with "_").
 DATASET = "dataset"
 DATASET_META = "_iapf_sweep.json"
+# A dataset's part list: {part file: rows}, so a missing, extra or truncated part is caught.
+DATASET_PARTS = "_iapf_parts.json"
 STATUS_TYPE = pa.dictionary(pa.int8(), pa.string())
 
 
@@ -181,10 +206,46 @@ def is_dataset(path) -> bool:
     return Path(path).is_dir() and (Path(path) / DATASET_META).is_file()
 
 
+def check_dataset(path) -> list[Path]:
+    """The part files of the results dataset ``path``, in run order, checked against its part list (each
+    part there, no other, each with its rows; a dataset written before part lists: its parts as found).
+
+    Raises:
+      TableError: a part missing, extra or not of its row count, or an unreadable part list.
+    """
+    path = Path(path)
+    found = sorted(path.glob("*.parquet"))
+    listing = path / DATASET_PARTS
+    if not listing.exists():
+        return found
+    try:
+        parts = json.loads(listing.read_text())
+        rows = {str(k): int(v) for k, v in parts.items()}
+    except (OSError, ValueError, AttributeError, TypeError) as err:
+        raise TableError(f"{path}: unreadable {DATASET_PARTS}: {err}") from None
+    names = {p.name for p in found}
+    missing = sorted(set(rows) - names)
+    extra = sorted(names - set(rows))
+    if missing or extra:
+        what = f"{len(missing)} part(s) missing ({missing[0]}" if missing else f"an extra part ({extra[0]}"
+        raise TableError(f"{path}: damaged results dataset: {what}, ...); run the sweep again")
+    for p in found:
+        try:
+            n = pq.read_metadata(p).num_rows
+        except (OSError, pa.ArrowInvalid) as err:
+            raise TableError(
+                f"{path}: damaged results dataset: {p.name} unreadable ({str(err).splitlines()[0]})"
+            ) from None
+        if n != rows[p.name]:
+            raise TableError(f"{path}: damaged results dataset: {p.name} has {n} rows, not {rows[p.name]}")
+    return found
+
+
 def _read_dataset(path: Path) -> tuple[pa.Table, dict | None]:
     meta = _read_dataset_meta(path)
+    parts = check_dataset(path)
     try:
-        table = pq.read_table(sorted(str(p) for p in path.glob("*.parquet")))
+        table = pq.read_table([str(p) for p in parts], page_checksum_verification=True)
     except (OSError, pa.ArrowInvalid) as err:
         raise TableError(f"{path}: not a readable results dataset: {str(err).splitlines()[0]}") from None
     return table.replace_schema_metadata(None), meta

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..batch import blocks_needed, trace_paths
+from ..batch import blocks_needed, plan_batch_traced, trace_paths
 from ..batch.record import record, record_segments
 from ..batch.shard import split_devices, split_map
 from ..collision import path_is_clear
@@ -103,9 +103,11 @@ def refine_paths(points, n_points, env, settings: PortfolioOptions, devs):
 
 
 class Stages(NamedTuple):
-    """The compiled pieces the candidate stages call (each replaceable; the defaults are the portfolio's).
+    """The compiled pieces the portfolio calls (each replaceable; the defaults are the portfolio's).
 
     Attributes:
+      run: the portfolio's batch, ``plan_batch_traced``'s signature:
+        :func:`~iapf_jax.batch.plan_batch_traced`.
       check: ``(traj, steps, world, size, check) -> (sampled, clear)``: :func:`check_paths`.
       shortcut: ``(paths, env, settings, devs) -> (points, n_points, length, ok)``: :func:`shortcut_paths`
         (called with ``settings.passes == 1``).
@@ -115,6 +117,7 @@ class Stages(NamedTuple):
         :func:`~iapf_jax.batch.record.record`.
     """
 
+    run: Callable = plan_batch_traced
     check: Callable = check_paths
     shortcut: Callable = shortcut_paths
     refine: Callable = refine_paths
@@ -252,8 +255,9 @@ def own_paths(c: Candidates) -> None:
     """Without shortcutting: each candidate is its own path, where it fits and was checked clear."""
     own = c.ok & c.clear & c.fits
     size = c.sampled.shape[1]
+    c.own = own
     c.points = np.where(own[:, None, None], c.sampled, 0)
-    c.n_points = np.where(own, size, 0)
+    c.n_points = np.where(own, size, 0).astype(np.int32)
     c.length = np.where(own, c.d_trav, np.inf)
 
 

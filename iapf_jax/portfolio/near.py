@@ -10,7 +10,7 @@ __all__ = ["near_obstacles"]
 
 
 def near_obstacles(paths: np.ndarray, env, margin: float):
-    """(each path's world with its near obstacles first, their count (P,)): an :class:`Env` of NumPy
+    """(each path's world with its near obstacles first, their count (P,)): an :class:`~iapf_jax.types.Env` of NumPy
     fields with a leading P axis, whose mask keeps only the obstacles whose disc, inflated by the robot radius
     and ``margin``, reaches the bounding box of the path ``paths[p]`` ((P, T, 2)).
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from typing import NamedTuple
 
 import jax
@@ -11,6 +13,7 @@ import numpy as np
 from ..layout import is_per_world
 from ..shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE
 from ..types import GAINS, Env, Params, Status
+from ..util import finite_or_none
 
 __all__ = ["PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
 
@@ -33,6 +36,7 @@ class PortfolioResult(NamedTuple):
       winner: (W,) int32 index of the winning gain set (-1: none reached).
       reached: (W, K) bool: which gain sets reached the goal.
       steps: (W, K) int32 steps of every run.
+      final: (W, K, 2) the final point of every run, in the world (a mirrored run's reflected back).
     """
 
     status: np.ndarray
@@ -43,28 +47,30 @@ class PortfolioResult(NamedTuple):
     winner: np.ndarray
     reached: np.ndarray
     steps: np.ndarray
+    final: np.ndarray
 
     def path(self, i: int) -> np.ndarray:
         """(n_points[i], 2) the polyline of world ``i`` (empty where no path was found)."""
         return np.asarray(self.points[i][: int(self.n_points[i])])
 
-    def record(self, i: int, start, goal, gains: Params, mirror) -> dict:
+    def record(self, i: int, goal, gains: Params, mirror) -> dict:
         """A JSON-ready summary of world ``i``: status label, steps, E_rg, D_trav, length, the winning
         gain set and whether it ran mirrored, the final point (None where not finite or no set won).
+        Without a path, steps and the final point are gain set 0's run's (whose status is reported).
 
         Args:
-          start, goal: (2,) the world's start and goal.
+          goal: (2,) the world's goal.
           gains, mirror: the gain sets (a Params of (K,) arrays) and (K,) flags the portfolio ran.
         """
         poly = self.path(i)
         won = int(self.winner[i])
-        final = poly[-1] if len(poly) else np.asarray(start)
+        final = poly[-1] if len(poly) else self.final[i, 0]  # no path: where gain set 0's run ended
         return {
             "status": Status(int(self.status[i])).label,
             "steps": int(self.steps[i, won]) if won >= 0 else int(self.steps[i, 0]),
-            "e_rg": _finite(np.hypot(*(final - np.asarray(goal)))) if won >= 0 else None,
-            "d_trav": _finite(self.d_trav[i]),
-            "length": _finite(self.length[i]),
+            "e_rg": finite_or_none(np.hypot(*(final - np.asarray(goal)))) if won >= 0 else None,
+            "d_trav": finite_or_none(self.d_trav[i]),
+            "length": finite_or_none(self.length[i]),
             "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in _RECORD_GAINS} if won >= 0 else None,
             "mirrored": bool(np.asarray(mirror)[won]) if won >= 0 else None,
             "final": [float(final[0]), float(final[1])],
@@ -75,14 +81,9 @@ class PortfolioResult(NamedTuple):
 _RECORD_GAINS = (*GAINS, "c")
 
 
-def _finite(x) -> float | None:
-    x = float(x)
-    return x if np.isfinite(x) else None
-
-
 @dataclasses.dataclass(frozen=True)
 class PortfolioOptions:
-    """Settings of :func:`plan_portfolio` (static).
+    """Settings of :func:`~iapf_jax.portfolio.plan_portfolio` (static).
 
     Attributes:
       top: reached runs per world shortcut (the shortest by D_trav);
@@ -101,11 +102,22 @@ class PortfolioOptions:
     shortcut: bool = True
 
     def __post_init__(self):
+        for name in ("top", "size", "passes"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+                raise ValueError(f"PortfolioOptions: {name} must be an integer, got {type(v).__name__} {v!r}")
+            object.__setattr__(self, name, int(v))  # a NumPy integer too, as a plain (hashable) int
         if self.top < 1 or self.passes < 1 or self.size < 2:
             raise ValueError(
                 f"PortfolioOptions: top and passes must be >= 1 and size >= 2, got top={self.top}, "
                 f"passes={self.passes}, size={self.size}"
             )
+        m = self.margin
+        if isinstance(m, (bool, np.bool_)) or not isinstance(m, numbers.Real) or not math.isfinite(m) or m < 0:
+            raise ValueError(f"PortfolioOptions: margin must be a finite number >= 0, got {m!r}")
+        object.__setattr__(self, "margin", float(m))
+        if not isinstance(self.shortcut, bool):
+            raise ValueError(f"PortfolioOptions: shortcut must be True or False, got {self.shortcut!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..layout import first_slots, is_per_world, take_rows
+from ..layout import check_env, first_slots, is_per_world, take_rows, unmirror_paths
+from ..planner import as_start
 from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
 from .candidates import Stages, candidates
 from .defaults import PORTFOLIO_OPTIONS, default_gains, default_mirror
@@ -55,15 +56,15 @@ def plan_portfolio(
       mirror: (K,) bool, which sets run mirrored; None: :func:`default_mirror`
         with the default gains, no set mirrored with given ``gains``.
       batch: :class:`PortfolioBatch`, how the runs are laid out (the same result, speed only).
-      stages: :class:`~.candidates.Stages`, the compiled pieces of the candidate stages.
+      stages: :class:`~.candidates.Stages`, the compiled pieces it calls (the batch, the checks, the shortcuts).
 
     Returns:
       a :class:`PortfolioResult` (W = 1 for a single start).
     """
-    starts = np.asarray(jnp.asarray(starts))
-    starts = starts[None] if starts.ndim == 1 else starts
+    starts = _checked_starts(starts)
     if gains is None:  # the default portfolio, with its own mirror flags unless given
         gains, mirror = default_gains(run_dtype(starts)), default_mirror() if mirror is None else mirror
+    _check_world_inputs(starts.shape[0], env, gains, tol, settings)
     starts, env, gains, tol = host_inputs(starts, env, gains, tol)
     w = starts.shape[0]
     mirror = mirror_flags(mirror, np.shape(gains.xi)[0])
@@ -87,15 +88,50 @@ def plan_portfolio(
     return PortfolioResult(**out)
 
 
+def _checked_starts(starts) -> np.ndarray:
+    """``starts`` as a (W, 2) NumPy array (a (2,) start is W = 1); ValueError naming what is wrong."""
+    try:
+        arr = np.asarray(jnp.asarray(as_start(starts, "starts")))
+    except TypeError:
+        raise ValueError(f"plan_portfolio: starts must be numbers, got {type(starts).__name__}") from None
+    if arr.shape == (2,):
+        return arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1:
+        raise ValueError(f"plan_portfolio: starts must have shape (2,) or (W, 2) with W >= 1, got {arr.shape}")
+    return arr
+
+
+def _check_world_inputs(w: int, env, gains, tol, settings) -> None:
+    """ValueError unless ``env`` is one world or ``w`` of them, ``gains`` a Params of scalars or (K,)
+    arrays, ``tol`` () or (W,), and ``settings`` a PortfolioOptions."""
+    if not isinstance(env, Env):
+        raise ValueError(f"plan_portfolio: env must be an Env (make_env / stack_envs), got {type(env).__name__}")
+    if not isinstance(settings, PortfolioOptions):
+        raise ValueError(f"plan_portfolio: settings must be a PortfolioOptions, got {type(settings).__name__}")
+    if np.ndim(env.obstacles) == 3 and np.shape(env.obstacles)[0] != w:
+        raise ValueError(f"plan_portfolio: env holds {np.shape(env.obstacles)[0]} worlds for {w} starts")
+    check_env(env, batch=w)
+    if not isinstance(gains, Params):
+        raise ValueError(f"plan_portfolio: gains must be a Params of (K,) arrays, got {type(gains).__name__}")
+    sizes = {np.shape(x)[0] for x in gains if np.ndim(x) == 1}
+    if any(np.ndim(x) > 1 for x in gains) or len(sizes) > 1 or 0 in sizes:
+        shapes = {f: np.shape(x) for f, x in zip(Params._fields, gains)}
+        raise ValueError(f"plan_portfolio: every gain must be a scalar or one (K,) array, K >= 1, got {shapes}")
+    if tol is not None and np.shape(tol) not in ((), (w,)):
+        raise ValueError(f"plan_portfolio: tol must be a scalar or have shape ({w},), got {np.shape(tol)}")
+
+
 def _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages) -> PortfolioResult:
     """plan_portfolio of one bucket of worlds."""
     w, k = starts.shape[0], np.shape(gains.xi)[0]
     # 1. every world with every gain set, one batch (world-major: run w * k + j)
-    runs = run_all(starts, env, gains, mirror, options, tol, batch)
+    runs = run_all(starts, env, gains, mirror, options, tol, batch, stages.run)
     status = np.asarray(runs.result.status).reshape(w, k)
     steps = np.asarray(runs.result.steps).reshape(w, k)
     d_trav = np.asarray(runs.result.d_trav).reshape(w, k)
     reached = status == Status.REACHED
+    final = np.asarray(runs.result.final).reshape(w * k, 1, 2).copy()
+    unmirror_paths(final, runs.flip, runs.starts)  # a one-point path per run
 
     # 2. the `top` shortest reached runs of each world: their paths shortcut (or checked, where kept as they are)
     top = min(settings.top, k)
@@ -121,6 +157,7 @@ def _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stag
         winner=winner,
         reached=reached,
         steps=steps,
+        final=final.reshape(w, k, 2),
     )
 
 
@@ -150,7 +187,7 @@ def score_gains(
     """
     starts, env, gains, tol = host_inputs(np.asarray(jnp.asarray(starts)), env, gains, tol)
     w, k = starts.shape[0], np.shape(gains.xi)[0]
-    runs = run_all(starts, env, gains, mirror_flags(mirror, k), options, tol, batch)
+    runs = run_all(starts, env, gains, mirror_flags(mirror, k), options, tol, batch, stages.run)
     rows = np.arange(w * k)
     length = candidates(runs, env, rows, rows // k, options, settings, stages).length.reshape(w, k)
     return (length, np.asarray(runs.result.steps).reshape(w, k)) if with_steps else length

@@ -64,8 +64,10 @@ def mirror_flags(mirror, k: int) -> np.ndarray:
     return flags
 
 
-def run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, tol, batch: PortfolioBatch) -> Runs:
-    """``plan_batch_traced`` of every world (W) with every gain set (K, from :func:`gain_sets`).
+def run_all(
+    starts, env, gains: Params, mirror: np.ndarray, options: Options, tol, batch: PortfolioBatch, run=plan_batch_traced
+) -> Runs:
+    """``run`` (``plan_batch_traced``) of every world (W) with every gain set (K, from :func:`gain_sets`).
 
     ``starts``, ``env``, ``gains`` and ``tol`` are NumPy (:func:`host_inputs`).
     """
@@ -80,7 +82,7 @@ def run_all(starts, env, gains: Params, mirror: np.ndarray, options: Options, to
         runs_env = mirror_worlds(broadcast_per_run(runs_env, w * k), runs_start[:, 1], flip)
     devs = batch.devices(w * k)
     per_device = -(-w * k // len(batch_devices(w * k, devs)))
-    res, _, trace = plan_batch_traced(
+    res, _, trace = run(
         runs_start,
         runs_params,
         runs_env,

@@ -23,9 +23,22 @@ import jax
 import numpy as np
 
 from ..batch import plan_batch
-from ..layout import host_env, pad_env
+from ..layout import host_env, pad_host
 from ..types import Options, Params, Problem, Result, Status
 from .spec import MAX_RUNS, Chunk, Columns, SweepError, SweepSpec, check_sweep, chunks
+
+__all__ = [
+    "Executor",
+    "K",
+    "MAX_RECORD_ROWS",
+    "batch_inputs",
+    "chunk_rows",
+    "iter_chunks",
+    "record_rows",
+    "run_chunk",
+    "run_sweep",
+    "status_labels",
+]
 
 K = TypeVar("K", bound=Hashable)
 # Trajectories cost (max_steps + 1) * 2 floats a run: record at most this many.
@@ -69,7 +82,7 @@ def batch_inputs(problem: Problem, values: Columns, dtype, n_obstacles: int | No
       values: axis name -> (B,) values (every column the same length B).
       dtype: float dtype of the run (numpy arrays are built in it).
       n_obstacles: pad the world to this many obstacles, at least its own
-        (:func:`iapf_jax.layout.pad_env`; ``Env.obstacle_mask``: the runs are the
+        (:func:`iapf_jax.layout.pad_host`; ``Env.obstacle_mask``: the runs are the
         same, bit for bit), so problems of different sizes share one compiled
         program; None: as it is.
 
@@ -94,7 +107,7 @@ def batch_inputs(problem: Problem, values: Columns, dtype, n_obstacles: int | No
     # conversion programs of its own
     env = host_env(problem.env, dtype)._replace(goal=goal)
     if n_obstacles is not None:  # a mask even when full: one pytree shape
-        env = pad_env(env, n_obstacles)
+        env = pad_host(env, n_obstacles)
     return starts, Params(**leaves), env
 
 
@@ -117,7 +130,7 @@ def run_chunk(
 
     Returns:
       column name -> (hi - lo,) numpy array: the axis values (float64) and the
-      metrics of :data:`METRICS` (status labels, steps int32, floats in ``dtype``).
+      metrics of :data:`~iapf_jax.sweep.spec.METRICS` (status labels, steps int32, floats in ``dtype``).
     """
     n = hi - lo
     if not 0 < n <= chunk:
@@ -272,7 +285,7 @@ def run_sweep(
 
     Returns:
       column name -> (R,) array: ``config`` (str), ``run`` (int64), the axes
-      (``spec.names``, float64) and :data:`METRICS` (``status`` as labels).
+      (``spec.names``, float64) and :data:`~iapf_jax.sweep.spec.METRICS` (``status`` as labels).
       ``iapf_jax.io.tables.write_table`` writes it as Parquet or CSV.
     """
     problems = [problems] if isinstance(problems, Problem) else list(problems)

@@ -14,9 +14,31 @@ import dataclasses
 import math
 from typing import NamedTuple
 
+import jax
 import numpy as np
 
 from ..types import GAINS, POSITIVE, param_bound_error, precision_error
+
+__all__ = [
+    "AXES",
+    "Chunk",
+    "Columns",
+    "Grid",
+    "MAX_GRID_VALUES",
+    "MAX_RUNS",
+    "METRICS",
+    "POINT_AXES",
+    "RANDOM_BLOCK",
+    "Random",
+    "SweepError",
+    "SweepSpec",
+    "SweepTooLarge",
+    "check_dtype",
+    "check_sweep",
+    "chunks",
+    "parse_random",
+    "parse_set",
+]
 
 Columns = dict[str, np.ndarray]
 
@@ -294,7 +316,23 @@ def chunks(spec: SweepSpec, n_cases: int, chunk: int) -> list[Chunk]:
     return out
 
 
+def check_dtype(dtype) -> None:
+    """SweepError unless ``dtype`` is float32, or float64 with JAX's x64 on (else it would run in float32)."""
+    try:
+        name = np.dtype(dtype).name
+    except TypeError:
+        raise SweepError(f"dtype must be float32 or float64, got {dtype!r}") from None
+    if name not in ("float32", "float64"):
+        raise SweepError(f"dtype must be float32 or float64, got {name}")
+    if name == "float64" and not jax.config.read("jax_enable_x64"):
+        raise SweepError(
+            "dtype float64 needs JAX's x64 mode (jax.config.update('jax_enable_x64', True) first); "
+            "without it the runs would be float32"
+        )
+
+
 def check_sweep(spec: SweepSpec, n_problems: int, dtype, max_runs: int = MAX_RUNS) -> None:
-    """Every check a sweep makes before its first run (size limit, values finite in ``dtype``)."""
+    """Every check a sweep makes before its first run (the dtype, the size limit, values finite in ``dtype``)."""
+    check_dtype(dtype)
     spec.check_runs(n_problems, max_runs)
     spec.check_precision(dtype)

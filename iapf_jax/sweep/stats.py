@@ -18,6 +18,13 @@ import numpy as np
 
 from ..types import Status
 
+__all__ = [
+    "SUMMARY_IN_MEMORY",
+    "aggregate",
+    "summarize",
+    "summarize_pieces",
+]
+
 
 def summarize(status: np.ndarray, d_trav: np.ndarray) -> dict:
     """Counts per status, success rate and D_trav statistics of the reached runs.
