@@ -271,13 +271,14 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             slot = jnp.arange(n_escape, dtype=jnp.int32) == jnp.minimum(n_virt, n_escape - 1)
             virt = jnp.where(escape & slot[:, None], jnp.stack([x, y]), virt)
             n_virt = n_virt + escape.astype(jnp.int32)
-        # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf)); a NaN
-        # clearance (a NaN radius in a traced world) would switch the collision test off
-        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew) & ~jnp.isnan(clear)
         # the clearance test reads the running minimum: a run stops at its first point with clear <= 0, so for
         # a running lane min_clear <= 0 exactly when clear <= 0; reading one value keeps the 12 distances in one
         # fusion (XLA:CPU writes out an expensive op, here sqrt, that two fusions read)
         min_clear = jnp.where(running, jnp.minimum(st.min_clear, clear), st.min_clear)
+        # |F|^2 too: a finite force too large to square would give a zero heading (rsqrt(inf)); a NaN
+        # clearance (a NaN radius in a traced world; the minimum keeps it) would switch the collision test off.
+        # Read from min_clear, not clear: a second reader of clear split the step's fusion (0.7x steps/s)
+        finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew) & ~jnp.isnan(min_clear)
         status = stop_status(st.steps, dgoal, min_clear, trapped, finite, params, options)
         status = jnp.where(running, status, st.status)
         move = status == Status.RUNNING
