@@ -114,23 +114,29 @@ def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=N
     return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
 
 
+def _pad(env: Any, n: int, xp) -> Any:
+    """The obstacles, radii and mask of ``env`` (one world or stacked ones) padded to ``n`` with ``xp``
+    (NumPy or ``jax.numpy``); goal and robot radius as they are."""
+    n_obs = xp.shape(env.obstacles)[-2]
+    if n < n_obs:
+        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
+    obstacles = xp.asarray(env.obstacles)
+    lead = obstacles.shape[:-2]  # () for one world, (B,) for stacked ones
+    mask = xp.ones((*lead, n_obs), bool) if env.obstacle_mask is None else xp.asarray(env.obstacle_mask, bool)
+    extra = n - n_obs
+    return env._replace(
+        obstacles=xp.concatenate([obstacles, xp.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
+        obstacle_radius=xp.concatenate(
+            [xp.asarray(env.obstacle_radius), xp.zeros((*lead, extra), obstacles.dtype)], axis=-1
+        ),
+        obstacle_mask=xp.concatenate([mask, xp.zeros((*lead, extra), bool)], axis=-1),
+    )
+
+
 def pad_host(env: Any, n: int) -> Any:  # an Env of NumPy padded fields
     """:func:`pad_env` on the host: the obstacles, radii and mask of ``env`` (one world or stacked ones)
     padded to ``n`` in NumPy (no JAX program is compiled); goal and robot radius as they are."""
-    n_obs = np.shape(env.obstacles)[-2]
-    if n < n_obs:
-        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
-    obstacles = np.asarray(env.obstacles)
-    lead = obstacles.shape[:-2]  # () for one world, (B,) for stacked ones
-    mask = np.ones((*lead, n_obs), bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
-    extra = n - n_obs
-    return env._replace(
-        obstacles=np.concatenate([obstacles, np.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
-        obstacle_radius=np.concatenate(
-            [np.asarray(env.obstacle_radius), np.zeros((*lead, extra), obstacles.dtype)], axis=-1
-        ),
-        obstacle_mask=np.concatenate([mask, np.zeros((*lead, extra), bool)], axis=-1),
-    )
+    return _pad(env, n, np)
 
 
 def pad_env(env: Env, n: int) -> Env:
@@ -144,17 +150,7 @@ def pad_env(env: Env, n: int) -> Env:
     if not _traced(env):
         host = pad_host(env, n)
         return host._replace(**{f: jnp.asarray(getattr(host, f)) for f in _PADDED})
-    n_obs = jnp.shape(env.obstacles)[-2]
-    if n < n_obs:
-        raise ValueError(f"pad_env: the world has {n_obs} obstacles, more than n={n}")
-    obstacles = jnp.asarray(env.obstacles)
-    mask = jnp.ones(n_obs, bool) if env.obstacle_mask is None else jnp.asarray(env.obstacle_mask, bool)
-    extra = n - n_obs
-    return env._replace(
-        obstacles=jnp.concatenate([obstacles, jnp.zeros((extra, 2), obstacles.dtype)]),
-        obstacle_radius=jnp.concatenate([jnp.asarray(env.obstacle_radius), jnp.zeros(extra, obstacles.dtype)]),
-        obstacle_mask=jnp.concatenate([mask, jnp.zeros(extra, bool)]),
-    )
+    return _pad(env, n, jnp)
 
 
 # The fields padding changes.

@@ -27,10 +27,10 @@ from .loops import run_loop
 from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_params
 
 __all__ = [
-    "PrecisionWarning",
     "AuxRule",
     "HeadingRule",
     "MAX_PATH_POINTS",
+    "PrecisionWarning",
     "Rules",
     "State",
     "Stepper",
