@@ -40,12 +40,15 @@ def cache_disabled() -> bool:
     return os.environ.get(ENV_OFF, "") not in ("", "0")
 
 
-def enable_compilation_cache(path=None) -> Path:
+def enable_compilation_cache(path=None, programs: bool = True, on_compile=None) -> Path:
     """Keeps every compiled program in ``path`` (default :func:`default_cache_dir`); returns the folder used.
 
     Call it once, before the first compilation. Every program is cached, however
     short its compile (a sweep of E6 compiles in seconds; the default threshold
-    of JAX would skip smaller ones).
+    of JAX would skip smaller ones). With ``programs`` the planner's own programs
+    are also kept traced and compiled, in its ``programs`` subfolder
+    (:mod:`iapf_jax.programs`; ``on_compile`` as there): a fresh process then
+    skips JAX's tracing too.
     """
     root = Path(path).expanduser() if path is not None else default_cache_dir()
     folder = root / f"jax-{jax.__version__}-jaxlib-{jaxlib.__version__}-iapf-{__version__}"
@@ -53,4 +56,8 @@ def enable_compilation_cache(path=None) -> Path:
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    if programs:
+        from .programs import enable_program_store
+
+        enable_program_store(folder / "programs", on_compile=on_compile)
     return folder

@@ -41,7 +41,6 @@ masked branch is masked at its input, so the gradients stay finite.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Literal, NamedTuple
 
 import jax
@@ -50,6 +49,7 @@ import jax.numpy as jnp
 from . import potentials as pot
 from .loops import run_loop
 from .planner import check_inputs, is_running, make_stepper
+from .programs import stored_jit
 from .types import Array, Env, Options, Params, Status, as_dtype, literal_values
 
 __all__ = [
@@ -120,7 +120,7 @@ class _Acc(NamedTuple):
     soft_goal: Array  # () soft min goal distance over the visited points so far
 
 
-@functools.partial(jax.jit, static_argnames="options")
+@stored_jit(static_argnames="options")
 def path_metrics(
     start: Array,
     params: Params,
@@ -209,7 +209,7 @@ def path_metrics(
     )
 
 
-@functools.partial(jax.jit, static_argnames=("metric", "options"))
+@stored_jit(static_argnames=("metric", "options"))
 def metric_grad(
     metric: SmoothMetric,
     start: Array,

@@ -13,7 +13,6 @@ rules are :func:`stop_status`.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import warnings
 from typing import Callable, NamedTuple
 
@@ -24,6 +23,7 @@ import numpy as np
 from . import potentials as pot
 from .layout import check_env
 from .loops import run_loop
+from .programs import stored_jit
 from .types import Array, Env, Options, Params, Result, Status, as_dtype, check_params
 
 __all__ = [
@@ -443,7 +443,7 @@ def plan(start: Array, params: Params, env: Env, options: Options = Options(), r
     return _plan(start, params, env, options, rules)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "rules"))
+@stored_jit(static_argnames=("options", "rules"))
 def _plan(start: Array, params: Params, env: Env, options: Options, rules: Rules) -> Result:
     start, params, env = as_dtype(start, params, env)
     stepper = make_stepper(params, env, options, rules)

@@ -12,7 +12,6 @@ collides: every segment it keeps was tested, with a ``margin`` of clearance.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -20,6 +19,7 @@ import jax.numpy as jnp
 
 from .collision import polyline_length, segments_clear
 from .potentials import norm2
+from .programs import stored_jit
 from .types import Array, Env
 
 __all__ = [
@@ -147,7 +147,7 @@ def _more_passes(verts: Array, k: Array, env: Env, passes: int, margin) -> tuple
     return verts, k
 
 
-@functools.partial(jax.jit, static_argnames=("size", "passes"))
+@stored_jit(static_argnames=("size", "passes"))
 def shortcut(
     points: Array,
     count: Array | int,
@@ -180,7 +180,7 @@ def shortcut(
     return Shortcut(points=verts, n_points=k, length=polyline_length(verts, k), ok=ok)
 
 
-@functools.partial(jax.jit, static_argnames=("passes",))
+@stored_jit(static_argnames=("passes",))
 def refine(sc: Shortcut, env: Env, passes: int = 1, margin: float = DEFAULT_MARGIN) -> Shortcut:
     """``passes`` more greedy passes on a :class:`Shortcut` (its ``ok`` kept: it is the first pass's).
 

@@ -16,7 +16,6 @@ written for one run and reused unchanged, so every run's result is the one
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -26,6 +25,7 @@ import numpy as np
 from ..layout import batch_axes, check_env
 from ..loops import no_reverse_mode
 from ..planner import Rules, as_start, check_settings, plan
+from ..programs import stored_jit
 from ..types import (
     Array,
     ArrayLike,
@@ -266,7 +266,7 @@ def _settings(starts, params, env, options, engine, lanes, segment, devices, val
     return starts, params, env, valid, options, engine, lanes, segment, devs
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9, 10))
+@stored_jit(static_argnums=(4, 5, 6, 7, 8, 9, 10))
 def _plan_batch_stats(starts, params, env, valid, options, engine, lanes, segment, devs, rules, capacity):
     b = starts.shape[0]
     valid = jnp.clip(valid, 0, b)

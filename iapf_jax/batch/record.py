@@ -12,13 +12,13 @@ without FMA a recorded run is the batch's run bit for bit.
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import numpy as np
 
 from ..layout import batch_axes
 from ..planner import make_stepper
+from ..programs import stored_jit
 from ..types import Env, Options, Params, Status, as_dtype
 from ..util import pow2
 from .pool import traced_segment
@@ -85,12 +85,12 @@ def _stepper(q, params, env, options: Options):
     return make_stepper(*as_dtype(q, params, env)[1:], options)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "devs"))
+@stored_jit(static_argnames=("options", "devs"))
 def _init(starts, params, env, options: Options, devs):
     return _per_lane(lambda s, p, e: _stepper(s, p, e, options).init(s), devs, starts, params, env)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "devs"))
+@stored_jit(static_argnames=("options", "devs"))
 def _segment(st, params, env, options: Options, devs):
     """RECORD_SEGMENT steps of every lane: (state, positions (L, RECORD_SEGMENT, 2)); a stopped run stays put."""
 
@@ -100,7 +100,7 @@ def _segment(st, params, env, options: Options, devs):
     return _per_lane(one, devs, st, params, env)
 
 
-@functools.partial(jax.jit, static_argnames=("options", "devs"))
+@stored_jit(static_argnames=("options", "devs"))
 def _finish(st, params, env, options: Options, devs):
     def one(st, p, e):
         r = _stepper(st.q, p, e, options).finish(st)

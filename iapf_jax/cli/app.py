@@ -8,6 +8,7 @@ import sys
 
 from ..cache import cache_disabled, enable_compilation_cache
 from ..process import configure
+from ..programs import enable_program_store, program_store, use_program_store
 from . import plot, reproduce, run, suite, sweep, tune
 from .common import USER_ERRORS, Parser
 
@@ -23,22 +24,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def use_cache() -> None:
-    """Switches the persistent compilation cache on; a folder that cannot be made is a warning, not an error."""
+def use_cache() -> bool:
+    """Switches the persistent compilation cache (and the program store) on; a folder that cannot be made
+    is a warning, not an error. Returns whether it is on."""
     try:
-        enable_compilation_cache()
+        enable_compilation_cache(on_compile=_tell_compile)
+        return True
     except OSError as err:
         print(f"iapf: warning: no compilation cache ({err.filename or ''}: {err.strerror or err})", file=sys.stderr)
+        return False
+
+
+def _tell_compile(note: str, estimate_s: float | None, kept: bool = True) -> None:
+    """One line on stderr before the first compile of a command (what would otherwise look like a hang)."""
+    about = f", about {estimate_s:.0f} s" if estimate_s else ""
+    when = "once per machine and version" if kept else "every run with --no-cache"
+    print(f"iapf: compiling {note} ({when}{about}) ...", file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``iapf`` console script; returns the exit status."""
+    previous = program_store()
+    try:
+        return _main(argv)
+    finally:
+        use_program_store(previous)  # a caller in the same process (a test, a script) gets its own back
+
+
+def _main(argv):
     try:
         args = build_parser().parse_args(argv)
         best = getattr(args, "planner", None) == "best"
         configure("best" if best else "paper", getattr(args, "precision", None))
-        if not args.no_cache and not cache_disabled():
-            use_cache()
+        if args.no_cache or cache_disabled() or not use_cache():  # nothing kept: only the message
+            enable_program_store(None, on_compile=lambda note, est: _tell_compile(note, est, kept=False))
         return args.func(args)
     except USER_ERRORS as err:
         print(f"iapf: error: {err}", file=sys.stderr)

@@ -10,6 +10,7 @@ import numpy as np
 from .. import paper, plotting
 from ..io.atomic import atomic_write_bytes
 from ..io.config import load_paper_problems
+from ..programs import compile_note
 from .common import add_cache, add_json, add_precision, check_output_path, dtype_of, dumps, parent, set_precision
 
 
@@ -35,7 +36,8 @@ def main(args) -> int:
     out = Path(args.out)
     problems = load_paper_problems(args.configs, dtype_of(args.precision))
     print(f"planning E1-E6 ({args.precision}): I-APF, T-APF, I-APF without v ...", file=sys.stderr)
-    runs = paper.run_all(problems)
+    with compile_note("the paper's planners for E1-E6", f"reproduce/{args.precision}"):
+        runs = paper.run_all(problems)
     rows = paper.table_rows(problems, runs)
     md = paper.markdown_table(rows)
     if args.json:

@@ -20,7 +20,15 @@ from ..collision import polyline_length
 from ..io.config import load_config
 from ..layout import pad_env, stack_envs
 from ..planner import plan, plan_path
-from ..portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, default_gains, default_mirror, plan_portfolio
+from ..portfolio import (
+    PORTFOLIO_OPTIONS,
+    PortfolioBatch,
+    PortfolioOptions,
+    default_gains,
+    default_mirror,
+    plan_portfolio,
+)
+from ..programs import compile_note
 from ..types import Options
 from .common import (
     UsageError,
@@ -70,10 +78,15 @@ def main(args) -> int:
     problems = [load_config(p, dtype_of(args.precision)) for p in args.configs]
     if args.plot:
         check_figure_path(args.plot, "--plot")
+    n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
     if args.planner == "best":
-        rows, paths = _run_best(args, problems)
+        n = PortfolioBatch().bucket(n_obs) if len(problems) <= PortfolioBatch().few else n_obs
+        with compile_note(f"the best planner for {n} obstacles ({args.precision})", f"best/{args.precision}/{n}"):
+            rows, paths = _run_best(args, problems)
     else:
-        rows, paths = _run_paper(args, problems)
+        what = f"{args.method}{'' if args.no_aux else '+v'}/{args.precision}/{n_obs}"
+        with compile_note(f"the {args.method.upper()} planner for {n_obs} obstacles ({args.precision})", f"run/{what}"):
+            rows, paths = _run_paper(args, problems)
     if not args.json:
         print(format_table(rows, _BEST_COLUMNS if args.planner == "best" else _COLUMNS))
     if args.plot:

@@ -17,6 +17,7 @@ from ..io.config import load_config
 from ..io.manifest import Finished, finished_table, sweep_manifest
 from ..io.store import SweepStore, summarize_table
 from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset
+from ..programs import compile_note
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import UsageError, add_cache, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 
@@ -236,8 +237,11 @@ def main(args) -> int:
 
 def _stored(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Path, fmt: str, executor) -> int:
     store.open(args.resume)
+    n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
+    what = f"the sweep's planner for {n_obs} obstacles ({args.precision})"
     try:
-        return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, executor)
+        with compile_note(what, f"sweep/{args.method}/{args.precision}/{n_obs}/{chunk}"):
+            return _run(args, spec, problems, options, chunk, dtype, store, out, fmt, executor)
     finally:
         store.close()
 

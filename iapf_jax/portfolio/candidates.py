@@ -17,7 +17,6 @@ to count or to fail them in a test.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
@@ -30,6 +29,7 @@ from ..batch.record import record, record_segments
 from ..batch.shard import split_devices, split_map
 from ..collision import path_is_clear
 from ..layout import env_axes, first_slots, take_rows, unmirror_paths
+from ..programs import stored_jit
 from ..shortcut import Shortcut, refine, resample, shortcut
 from ..types import Options, Params, Status
 from ..util import pow2
@@ -56,7 +56,7 @@ def check_paths(traj: np.ndarray, steps: np.ndarray, world, size: int, check: bo
     return np.asarray(sampled), np.asarray(ok)
 
 
-@functools.partial(jax.jit, static_argnames=("size", "check", "devs"))
+@stored_jit(static_argnames=("size", "check", "devs"))
 def _resample_check(traj, count, env, size: int, check: bool, devs):
     e_axes = env_axes(env)
 
@@ -69,7 +69,7 @@ def _resample_check(traj, count, env, size: int, check: bool, devs):
     return split_map(local, devs, (traj, count, env), (0, 0, e_axes))
 
 
-@functools.partial(jax.jit, static_argnames=("settings", "devs"))
+@stored_jit(static_argnames=("settings", "devs"))
 def shortcut_paths(paths, env, settings: PortfolioOptions, devs):
     """:func:`~iapf_jax.shortcut.shortcut` of each (size, 2) resampled path (its points all kept as
     vertices), ``settings.passes`` passes: (points, n_points, length, ok); split over ``devs``."""
@@ -86,7 +86,7 @@ def shortcut_paths(paths, env, settings: PortfolioOptions, devs):
     return split_map(local, devs, (paths, env), (0, e_axes))
 
 
-@functools.partial(jax.jit, static_argnames=("settings", "devs"))
+@stored_jit(static_argnames=("settings", "devs"))
 def refine_paths(points, n_points, env, settings: PortfolioOptions, devs):
     """:func:`~iapf_jax.shortcut.refine` of each shortcut ((size, 2) points, n_points) by
     ``settings.passes - 1`` passes: (points, n_points, length); split over ``devs``."""
@@ -186,6 +186,7 @@ class _Context(NamedTuple):
     options: Options
     settings: PortfolioOptions
     stages: Stages
+    few_points: int | None = None  # one chunk per stage, paths of at least this many positions, every slot
 
     @property
     def steps(self) -> np.ndarray:
@@ -209,6 +210,8 @@ def _traced(c: Candidates, ctx: _Context, sel: np.ndarray):
     their blocks (a power of two: one check shape each); mirrored runs' paths reflected back into the world."""
     runs, steps = ctx.runs, ctx.steps
     blocks = pow2(blocks_needed(steps[c.rows[sel]], runs.segment))
+    if ctx.few_points is not None and len(sel):  # one shape: the most blocks, at least few_points positions
+        blocks = np.full_like(blocks, max(int(blocks.max()), int(pow2(-(-ctx.few_points // runs.segment)))))
     for n_blk in np.unique(blocks).tolist():
         for part, pad in _chunks(sel[blocks == n_blk]):
             r = c.rows[pad]
@@ -282,6 +285,8 @@ def first_pass(c: Candidates, ctx: _Context) -> _Near:
     settings = ctx.settings
     near, n_near = ctx.stages.near(c.sampled[cand], take_rows(ctx.env, c.worlds[cand]), settings.margin)
     widths = np.minimum(pow2(np.maximum(n_near, _MIN_NEAR)), near.obstacles.shape[1])
+    if ctx.few_points is not None:  # one shape: every slot (the far ones masked, as past a width)
+        widths = np.full_like(widths, near.obstacles.shape[1])
     out = _Near(cand, near, widths)
     once = dataclasses.replace(settings, passes=1)
     for part, pad, sub in out.by_width(np.arange(len(cand))):
@@ -331,6 +336,7 @@ def candidates(
     settings: PortfolioOptions,
     stages: Stages = Stages(),
     groups: np.ndarray | None = None,
+    few_points: int | None = None,
 ) -> Candidates:
     """The candidates ``rows`` (runs of :func:`~.runs.run_all`, of worlds ``worlds``) through every stage.
 
@@ -341,12 +347,13 @@ def candidates(
       stages: the compiled pieces (:class:`Stages`).
       groups: (n,) ids: the further shortcut passes go to the shortest candidate of each group only
         (None: each candidate its own group, every one refined).
+      few_points: lay each stage out in one shape (:class:`~.options.PortfolioBatch`'s ``few``).
 
     Returns:
       the :class:`Candidates`; ``length`` is inf where no collision-free polyline came of a candidate.
     """
     c = Candidates.empty(runs, rows, worlds, settings.size)
-    ctx = _Context(runs, env, options, settings, stages)
+    ctx = _Context(runs, env, options, settings, stages, few_points)
     live = np.flatnonzero(np.asarray(runs.result.status).reshape(-1)[rows] == Status.REACHED)
     if not len(live):
         return c

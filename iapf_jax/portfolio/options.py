@@ -137,6 +137,12 @@ class PortfolioBatch:
       max_worlds: most worlds per batch (each batch's paths fit its trace); more are planned in pieces.
       buckets: obstacle counts worlds are padded to, each bucket planned apart (a padded obstacle
         costs as much as a real one).
+      few: a call of at most this many worlds is laid out in one shape per obstacle bucket, so that
+        a new map of another obstacle count or path length runs the programs compiled for the last
+        one (what ``iapf run --planner best`` and ``iapf serve`` meet): its obstacles padded to their
+        bucket, its paths read from the trace in one chunk of at least ``few_points`` positions,
+        its shortcuts with every obstacle slot (the same result; larger batches pay for no padding).
+      few_points: see ``few``.
     """
 
     runs_per_device: int = 32
@@ -147,6 +153,12 @@ class PortfolioBatch:
     trace_max_blocks: int = 1 << 18
     max_worlds: int = 8192
     buckets: tuple[int, ...] = (8, 16, 32, 64, 128, 256)
+    few: int = 16
+    few_points: int = 1024
+
+    def bucket(self, n: int) -> int:
+        """The obstacle count ``n`` obstacles are padded to: the first bucket that holds them, else ``n``."""
+        return next((b for b in self.buckets if b >= n), n)
 
     def devices(self, runs: int):
         """The devices a batch of ``runs`` runs is split over (None: ``plan_batch``'s own choice)."""

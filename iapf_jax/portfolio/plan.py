@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..layout import check_env, first_slots, is_per_world, take_rows, unmirror_paths
+from ..layout import check_env, first_slots, is_per_world, pad_host, take_rows, unmirror_paths
 from ..planner import as_start
 from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
 from .candidates import Stages, candidates
@@ -68,6 +68,9 @@ def plan_portfolio(
     starts, env, gains, tol = host_inputs(starts, env, gains, tol)
     w = starts.shape[0]
     mirror = mirror_flags(mirror, np.shape(gains.xi)[0])
+    n = int(np.shape(env.obstacles)[-2])
+    if w <= batch.few and batch.bucket(n) > n:  # one compiled shape per bucket (bit for bit the same runs)
+        env = pad_host(env, batch.bucket(n))
     # worlds of very different obstacle counts: each bucket padded to its own size (a padded obstacle
     # costs as much as a real one); a bucket of many worlds in calls of at most batch.max_worlds
     pieces = batch.split(env, w)
@@ -138,7 +141,8 @@ def _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stag
     order = np.argsort(np.where(reached, d_trav, np.inf), axis=1, kind="stable")[:, :top]
     rows = (np.arange(w)[:, None] * k + order).reshape(-1)
     worlds = np.repeat(np.arange(w), top)
-    c = candidates(runs, env, rows, worlds, options, settings, stages, groups=worlds)
+    few = batch.few_points if w <= batch.few else None
+    c = candidates(runs, env, rows, worlds, options, settings, stages, groups=worlds, few_points=few)
     length = c.length.reshape(w, top)
 
     # 3. the shortest per world
@@ -189,5 +193,6 @@ def score_gains(
     w, k = starts.shape[0], np.shape(gains.xi)[0]
     runs = run_all(starts, env, gains, mirror_flags(mirror, k), options, tol, batch, stages.run)
     rows = np.arange(w * k)
-    length = candidates(runs, env, rows, rows // k, options, settings, stages).length.reshape(w, k)
+    few = batch.few_points if w <= batch.few else None
+    length = candidates(runs, env, rows, rows // k, options, settings, stages, few_points=few).length.reshape(w, k)
     return (length, np.asarray(runs.result.steps).reshape(w, k)) if with_steps else length

@@ -1,0 +1,432 @@
+"""Compiled programs kept on disk, so that a fresh process neither traces nor compiles what ran before.
+
+The persistent compilation cache (:mod:`iapf_jax.cache`) skips XLA's compile,
+but every process still traces and lowers each program again: seconds per
+program, 6 of the 8 s of a warm ``iapf run --planner best`` on a 30-disc world
+before this store (docs/performance.md, "A fresh process"). :func:`stored_jit`
+is ``jax.jit`` with a store: while one is enabled (:func:`enable_program_store`;
+the ``iapf`` command, and :func:`iapf_jax.configure` with ``cache=True``), a
+top-level call looks its program up by a key of
+
+- the function, its static arguments and its arguments' shapes, dtypes, weak
+  types, tree structure and shardings, and ``jax_enable_x64``;
+- this process's set-up: the versions of iapf-jax (and a digest of its source
+  files, so an edited checkout never reads a stale program), JAX and jaxlib,
+  Python, ``XLA_FLAGS``, the backend and its devices, and the CPU (model and
+  feature flags: a program compiled for AVX-512 never runs on an AVX2 machine);
+
+and runs the executable it finds (``jax.experimental.serialize_executable``),
+else traces, compiles and keeps it. The bits are those of ``jax.jit``: the
+executable is the one ``jax.jit`` would compile (tested). Inside a trace
+(``vmap``, ``grad``, a user's ``jit``) a stored function is plain ``jax.jit``.
+
+Safety: a program file holds native code that this process runs. Each file
+carries a SHA-256 digest of its contents and its full key; a file that fails
+either (cut short, a bit flipped, a 0-byte file from a full disk) is removed
+with a warning and compiled again. The digest guards against damage, not
+against a person: keep the store (like JAX's own compilation cache, which
+also holds native code) in a folder only you can write.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import functools
+import hashlib
+import inspect
+import json
+import os
+import pickle
+import platform
+import sys
+import time
+import types
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jaxlib
+
+from ._version import __version__
+from .io.atomic import atomic_write_bytes
+
+__all__ = [
+    "ProgramStore",
+    "ProgramStoreWarning",
+    "compile_note",
+    "disable_program_store",
+    "enable_program_store",
+    "program_store",
+    "stored_jit",
+    "use_program_store",
+]
+
+_MAGIC = b"iapf-jax program 1\n"
+_SUFFIX = ".xprog"
+_TIMES = "compile-times.json"
+
+
+class ProgramStoreWarning(UserWarning):
+    """A program file that could not be read (it is removed and compiled again) or written."""
+
+
+@dataclasses.dataclass
+class ProgramStore:
+    """A folder of compiled programs and the ones this process has loaded.
+
+    Attributes:
+      folder: where the program files live (one per key); None: none kept on disk (the compile message
+        and this process's memory only).
+      on_compile: called as ``on_compile(note, estimate_s)`` before the first
+        compile of this process (``note`` from :func:`compile_note`, ``estimate_s`` the seconds the same
+        note's compiles took last time, or None); the ``iapf`` command prints it.
+      loaded, compiled: counts of this process (programs read from files, programs compiled).
+      compile_s: seconds spent tracing and compiling in this process.
+    """
+
+    folder: Path | None
+    on_compile: Callable[[str, float | None], None] | None = None
+    loaded: int = 0
+    compiled: int = 0
+    compile_s: float = 0.0
+    _memory: dict = dataclasses.field(default_factory=dict, repr=False)
+    _context: str | None = dataclasses.field(default=None, repr=False)
+    _told: bool = dataclasses.field(default=False, repr=False)
+
+    def context(self) -> str:
+        """This process's part of every key (computed once; starts JAX's backend)."""
+        if self._context is None:
+            self._context = _process_context()
+        return self._context
+
+    def path(self, name: str, key: str) -> Path | None:
+        if self.folder is None:
+            return None
+        digest = hashlib.sha256(key.encode()).hexdigest()[:32]
+        return self.folder / f"{name.rsplit('.', 1)[-1]}-{digest}{_SUFFIX}"
+
+    def get(self, name: str, key: str, lower: Callable):
+        """The executable of ``key`` and its input shardings (keyword arguments): from memory, else its
+        file, else ``lower().compile()`` (kept)."""
+        exe = self._memory.get(key)
+        if exe is not None:
+            return exe
+        path = self.path(name, key)
+        exe = self._read(path, key)
+        if exe is None:
+            exe = self._compile(name, path, key, lower)
+        else:
+            self.loaded += 1
+        entry = (exe, exe.input_shardings[1])
+        self._memory[key] = entry
+        return entry
+
+    def first_call(self, key: str) -> None:
+        """Notes ``key`` (a store with no folder): ``on_compile`` before the process's first new one."""
+        if key not in self._memory:
+            self._memory[key] = None
+            self._tell()
+
+    def _tell(self) -> None:
+        if not self._told and self.on_compile is not None:
+            self._told = True
+            note = _NOTE.get()
+            self.on_compile(note[0] if note else "iapf-jax's programs", _estimate(self.folder, note))
+
+    def _read(self, path: Path, key: str):
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            return None
+        except OSError as err:
+            warnings.warn(f"cannot read {path} ({err.strerror or err}); compiling again", ProgramStoreWarning, 3)
+            return None
+        try:
+            entry = _unpack(data)
+            if entry["key"] != key:
+                raise ValueError("written for another key")
+            from jax.experimental.serialize_executable import deserialize_and_load
+
+            by_id = {d.id: d for d in jax.devices()}
+            devices = [by_id[i] for i in entry["devices"]]  # where it ran (jaxlib's default: every device)
+            return deserialize_and_load(entry["blob"], entry["in_tree"], entry["out_tree"], execution_devices=devices)
+        except Exception as err:  # noqa: BLE001 - any damage: compile again
+            warnings.warn(f"damaged program file {path} removed ({err}); compiling again", ProgramStoreWarning, 3)
+            path.unlink(missing_ok=True)
+            return None
+
+    def _compile(self, name: str, path: Path, key: str, lower: Callable):
+        self._tell()
+        compiled = self._timed(lower, _NOTE.get())
+        try:
+            from jax.experimental.serialize_executable import serialize
+
+            blob, in_tree, out_tree = serialize(compiled)
+            devices = [d.id for d in compiled.runtime_executable().local_devices()]
+            entry = dict(key=key, blob=blob, in_tree=in_tree, out_tree=out_tree, devices=devices)
+            atomic_write_bytes(path, _pack(entry))
+        except OSError as err:
+            warnings.warn(f"cannot keep the program in {path} ({err.strerror or err})", ProgramStoreWarning, 3)
+        except (ValueError, NotImplementedError, TypeError, pickle.PicklingError):
+            pass  # a program JAX cannot serialise: kept in memory only
+        return compiled
+
+    def _timed(self, lower: Callable, note):
+        """``lower().compile()``, its seconds counted (in the note's too)."""
+        t = time.perf_counter()
+        compiled = lower().compile()
+        seconds = time.perf_counter() - t
+        self.compiled += 1
+        self.compile_s += seconds
+        if note is not None:
+            note[2][0] += seconds
+        return compiled
+
+    def clear_memory(self) -> None:
+        """Forgets the programs loaded in this process (the files stay): the next call reads its file."""
+        self._memory.clear()
+
+
+_STORE: list[ProgramStore | None] = [None]  # the process's store (a setting, like jax.config's cache dir)
+_NOTE: contextvars.ContextVar = contextvars.ContextVar("iapf_compile_note", default=None)
+
+
+def enable_program_store(folder, on_compile=None) -> ProgramStore:
+    """Keeps the programs of :func:`stored_jit` functions in ``folder`` from now on; returns the store.
+
+    ``folder`` None keeps none on disk: calls are plain ``jax.jit``, and ``on_compile`` is called before the
+    first call of a new program (what ``iapf --no-cache`` uses).
+    """
+    if folder is not None:
+        folder = Path(folder).expanduser()
+        folder.mkdir(parents=True, exist_ok=True)
+    store = ProgramStore(folder, on_compile=on_compile)
+    _STORE[0] = store
+    return store
+
+
+def disable_program_store() -> None:
+    """Back to plain ``jax.jit`` for every :func:`stored_jit` function."""
+    _STORE[0] = None
+
+
+def use_program_store(store: ProgramStore | None) -> None:
+    """Makes ``store`` (one :func:`enable_program_store` returned, or None) the process's store again."""
+    _STORE[0] = store
+
+
+def program_store() -> ProgramStore | None:
+    """The enabled store, or None."""
+    return _STORE[0]
+
+
+@contextlib.contextmanager
+def compile_note(note: str, kind: str | None = None):
+    """Names the work inside (e.g. "the best planner for 32 obstacles") for the store's compile message.
+
+    ``kind`` (e.g. "best/float64/32") keys the compile seconds remembered beside the store, which give the
+    next cold compile of the same kind its estimate.
+    """
+    state = (note, kind, [0.0])
+    token = _NOTE.set(state)
+    try:
+        yield
+    finally:
+        _NOTE.reset(token)
+        store = _STORE[0]
+        if store is not None and store.folder is not None and kind is not None and state[2][0] > 1.0:
+            _remember(store.folder, kind, state[2][0])
+
+
+def stored_jit(fun=None, *, static_argnames=None, static_argnums=None):
+    """``jax.jit(fun, static_argnames=..., static_argnums=...)`` whose programs the enabled store keeps.
+
+    ``fun`` takes no ``*args``/``**kwargs``. The wrapper has ``jax.jit``'s ``lower`` and the plain jitted
+    function as ``.jitted``.
+    """
+    if fun is None:
+        return functools.partial(stored_jit, static_argnames=static_argnames, static_argnums=static_argnums)
+    jitted = jax.jit(fun, static_argnames=static_argnames, static_argnums=static_argnums)
+    sig = inspect.signature(fun)
+    names = list(sig.parameters)
+    static = set((static_argnames,) if isinstance(static_argnames, str) else static_argnames or ())
+    static |= {names[i] for i in ((static_argnums,) if isinstance(static_argnums, int) else static_argnums or ())}
+    qualname = f"{fun.__module__}.{fun.__qualname__}"
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        store = _STORE[0]
+        if store is None or not _top_level():
+            return jitted(*args, **kwargs)
+        bound = sig.bind(*args, **kwargs)
+        bound.apply_defaults()
+        arguments = bound.arguments
+        statics = [(k, arguments[k]) for k in names if k in static]
+        dynamic = {k: arguments[k] for k in names if k not in static}
+        key = _key(store, qualname, statics, dynamic)
+        if key is None:  # a static argument without a stable text (a function, an object): no store
+            return jitted(*args, **kwargs)
+        if store.folder is None:  # nothing kept: jax.jit's own cache, the message before a first call
+            store.first_call(key)
+            return jitted(*args, **kwargs)
+        exe, shardings = store.get(qualname, key, lambda: jitted.lower(**arguments))
+        # jax.jit moves an argument to where its program wants it; a compiled executable does not
+        return exe(**jax.device_put(dynamic, shardings))
+
+    call.jitted = jitted
+    call.lower = jitted.lower
+    return call
+
+
+def _top_level() -> bool:
+    """Whether no trace is running (a call inside ``vmap``/``grad``/``jit`` is plain ``jax.jit``)."""
+    try:
+        from jax._src import core  # private: no public way to ask
+
+        return core.trace_ctx.is_top_level()
+    except (ImportError, AttributeError):
+        return False
+
+
+def _leaf(x) -> str:
+    if isinstance(x, jax.Array):
+        return f"{x.dtype.name}{list(x.shape)}{'w' if x.weak_type else ''}|{x.sharding!r}|{x.committed}"
+    if isinstance(x, (bool, int, float, complex)):
+        return f"py:{type(x).__name__}"
+    shape = getattr(x, "shape", None)
+    dtype = getattr(x, "dtype", None)
+    if shape is None or dtype is None:
+        return f"py:{type(x).__name__}"
+    return f"np:{dtype.name}{list(shape)}"
+
+
+class _Unstable(Exception):
+    """A static value with no text that names it the same way in every process."""
+
+
+def _text(v) -> str:
+    """A static argument as text that is the same in every process (functions by their import path)."""
+    if isinstance(v, (types.FunctionType, types.BuiltinFunctionType)):
+        obj = sys.modules.get(v.__module__)
+        for part in v.__qualname__.split("."):
+            obj = getattr(obj, part, None)
+        if obj is not v:  # a lambda, a local function, a function rebound: no stable name
+            raise _Unstable
+        return f"<fn {v.__module__}.{v.__qualname__}>"
+    kind = f"{type(v).__module__}.{type(v).__qualname__}"
+    if isinstance(v, tuple) and hasattr(v, "_fields"):
+        return f"{kind}({', '.join(f'{f}={_text(getattr(v, f))}' for f in v._fields)})"
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return f"{kind}({', '.join(f'{f.name}={_text(getattr(v, f.name))}' for f in dataclasses.fields(v))})"
+    if isinstance(v, (tuple, list)):
+        return f"{kind}[{', '.join(_text(x) for x in v)}]"
+    if isinstance(v, dict):
+        return f"{kind}{{{', '.join(f'{_text(k)}: {_text(x)}' for k, x in sorted(v.items(), key=repr))}}}"
+    r = repr(v)
+    if " at 0x" in r:  # an object's default repr: its address
+        raise _Unstable
+    return f"{kind}:{r}"
+
+
+def _key(store: ProgramStore, qualname: str, statics, dynamic) -> str | None:
+    try:
+        static_text = "; ".join(f"{k}={_text(v)}" for k, v in statics)
+    except _Unstable:
+        return None
+    leaves, tree = jax.tree_util.tree_flatten(dynamic)
+    return "\n".join(
+        [
+            store.context(),
+            qualname,
+            f"x64={bool(jax.config.jax_enable_x64)}",
+            static_text,
+            str(tree),
+            ";".join(_leaf(x) for x in leaves),
+        ]
+    )
+
+
+@functools.lru_cache(maxsize=1)
+def _source_digest() -> str:
+    """SHA-256 of the package's own source files (an edited checkout keys its programs anew)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _cpu() -> str:
+    """The CPU's model and feature flags (Linux), else what :mod:`platform` says."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            fields = {}
+            for line in f:
+                if not line.strip():
+                    break
+                k, _, v = line.partition(":")
+                fields[k.strip()] = v.strip()
+        return f"{fields.get('model name', '')}|{fields.get('flags', fields.get('Features', ''))}"
+    except OSError:
+        return f"{platform.machine()}|{platform.processor()}"
+
+
+def _process_context() -> str:
+    devices = [(d.id, d.platform, d.device_kind, d.process_index) for d in jax.devices()]
+    client = jax.devices()[0].client
+    return "\n".join(
+        [
+            f"iapf-jax {__version__} {_source_digest()}",
+            f"jax {jax.__version__} jaxlib {jaxlib.__version__} python {sys.version}",
+            f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')}",
+            f"backend {client.platform} {client.platform_version}",
+            f"devices {devices}",
+            f"cpu {hashlib.sha256(_cpu().encode()).hexdigest()}",
+        ]
+    )
+
+
+def _pack(entry: dict) -> bytes:
+    body = pickle.dumps(entry, protocol=pickle.HIGHEST_PROTOCOL)
+    return _MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
+
+
+def _unpack(data: bytes) -> dict:
+    head = len(_MAGIC)
+    if not data.startswith(_MAGIC) or len(data) < head + 65:
+        raise ValueError("not a program file" if data else "empty file")
+    digest, body = data[head : head + 64], data[head + 65 :]
+    if hashlib.sha256(body).hexdigest().encode() != digest:
+        raise ValueError("digest mismatch")
+    return pickle.loads(body)
+
+
+def _times_path(folder: Path) -> Path:
+    return folder.parent / _TIMES  # beside the version folders: an upgrade keeps the estimates
+
+
+def _estimate(folder: Path | None, note) -> float | None:
+    if folder is None or note is None or note[1] is None:
+        return None
+    try:
+        return float(json.loads(_times_path(folder).read_text())[note[1]])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _remember(folder: Path, kind: str, seconds: float) -> None:
+    path = _times_path(folder)
+    try:
+        try:
+            times = json.loads(path.read_text())
+            times = times if isinstance(times, dict) else {}
+        except (OSError, ValueError):
+            times = {}
+        times[kind] = round(seconds, 1)
+        atomic_write_bytes(path, json.dumps(times, indent=1, sort_keys=True).encode())
+    except OSError:
+        pass  # an estimate is a nicety

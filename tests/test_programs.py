@@ -1,0 +1,138 @@
+"""The program store (iapf_jax.programs): stored programs give jax.jit's bits, damaged files are compiled again,
+keys that cannot be stable are never stored, and the small-call layout of the portfolio changes no result."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import iapf_jax as ia
+from iapf_jax import programs
+from iapf_jax.portfolio import PortfolioBatch, plan_portfolio
+
+ENV = ia.make_env([10.0, 5.0], [[3.0, 4.6, 0.5], [5.5, 5.3, 0.6], [7.5, 4.2, 0.4]])
+START = jnp.asarray([0.0, 5.0])
+
+
+@pytest.fixture
+def store(tmp_path):
+    previous = programs.program_store()
+    s = programs.enable_program_store(tmp_path / "programs")
+    yield s
+    programs.use_program_store(previous)
+
+
+def _same(a, b) -> None:
+    for f, x, y in zip(type(a)._fields, a, b):
+        if x is None:
+            assert y is None, f
+            continue
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f)
+        assert np.asarray(x).dtype == np.asarray(y).dtype, f
+
+
+def _files(s) -> list:
+    return sorted(s.folder.glob("*.xprog"))
+
+
+def test_stored_programs_give_the_traced_bits(store):
+    programs.use_program_store(None)
+    want_best = plan_portfolio(START, ENV)
+    want = ia.plan(START, ia.Params(), ENV)
+    programs.use_program_store(store)
+    _same(plan_portfolio(START, ENV), want_best)  # compiled here, kept
+    _same(ia.plan(START, ia.Params(), ENV), want)
+    assert store.compiled >= 5 and store.loaded == 0
+    kept = _files(store)
+    assert len(kept) == store.compiled
+    store.clear_memory()  # as a fresh process: every program read back from its file
+    _same(plan_portfolio(START, ENV), want_best)
+    _same(ia.plan(START, ia.Params(), ENV), want)
+    assert store.loaded == len(kept) and _files(store) == kept
+
+
+def test_damaged_files_are_compiled_again(store):
+    want = ia.plan(START, ia.Params(), ENV)
+    (path,) = _files(store)
+    good = path.read_bytes()
+    for damage in (b"", good[: len(good) // 2], good[:-1] + bytes([good[-1] ^ 1]), b"not a program"):
+        path.write_bytes(damage)
+        store.clear_memory()
+        with pytest.warns(programs.ProgramStoreWarning, match="damaged program file"):
+            _same(ia.plan(START, ia.Params(), ENV), want)
+        assert _files(store) == [path] and path.read_bytes()[:20] == good[:20]  # written again, whole
+        store.clear_memory()
+        _same(ia.plan(START, ia.Params(), ENV), want)  # and read back without a warning
+
+
+def test_a_file_of_another_key_is_not_run(store):
+    ia.plan(START, ia.Params(), ENV)
+    (path,) = _files(store)
+    other = ia.make_env([10.0, 5.0], [[3.0, 4.6, 0.5], [5.5, 5.3, 0.6]])  # another shape: another key
+    want = ia.plan(START, ia.Params(), other)
+    second = [p for p in _files(store) if p != path][0]
+    second.write_bytes(path.read_bytes())  # a file under the wrong name
+    store.clear_memory()
+    with pytest.warns(programs.ProgramStoreWarning, match="another key"):
+        _same(ia.plan(START, ia.Params(), other), want)
+
+
+def test_keys_follow_shapes_dtypes_and_statics(store):
+    ia.plan(START, ia.Params(), ENV)
+    ia.plan(START, ia.Params(), ENV, ia.Options(max_steps=300))
+    ia.plan(START.astype(jnp.float32), ia.Params(), ENV)
+    assert len(_files(store)) == store.compiled == 3
+
+
+def test_unstable_statics_and_traced_calls_use_plain_jit(store):
+    @functools.partial(programs.stored_jit, static_argnames="fn")
+    def apply(x, fn):
+        return fn(x) + 1.0
+
+    assert float(apply(jnp.float32(2.0), fn=lambda v: v * 3)) == 7.0  # a lambda: no stable name, not stored
+    assert float(apply(jnp.float32(2.0), fn=jnp.sin)) == pytest.approx(np.sin(2.0) + 1)
+    assert store.compiled == 0 and _files(store) == []
+    starts = jnp.asarray([[0.0, 5.0], [0.0, 4.0]])
+    res = jax.vmap(lambda s: ia.plan(s, ia.Params(), ENV))(starts)  # inside a trace: plain jax.jit
+    assert store.compiled == 0 and res.status.shape == (2,)
+
+
+def test_a_store_without_folder_only_tells(tmp_path):
+    told = []
+    previous = programs.program_store()
+    s = programs.enable_program_store(None, on_compile=lambda note, est: told.append((note, est)))
+    try:
+        with programs.compile_note("the planner", "test/kind"):
+            want = ia.plan(START, ia.Params(), ENV)
+            ia.plan(START, ia.Params(), ENV, ia.Options(max_steps=200))
+    finally:
+        programs.use_program_store(previous)
+    assert told == [("the planner", None)] and s.compiled == 0  # told once, before the first new program
+    _same(want, ia.plan(START, ia.Params(), ENV))
+
+
+def test_compile_times_give_the_next_estimate(tmp_path):
+    told = []
+    previous = programs.program_store()
+    try:
+        programs.enable_program_store(tmp_path / "v1" / "programs", on_compile=lambda n, e: told.append(e))
+        with programs.compile_note("the planner", "test/plan"):
+            ia.plan(START, ia.Params(), ENV, ia.Options(max_steps=123))
+        programs._remember(tmp_path / "v1" / "programs", "test/plan", 4.5)  # as a compile of > 1 s leaves it
+        programs.enable_program_store(tmp_path / "v1" / "programs2", on_compile=lambda n, e: told.append(e))
+        with programs.compile_note("the planner", "test/plan"):
+            ia.plan(START, ia.Params(), ENV, ia.Options(max_steps=124))
+    finally:
+        programs.use_program_store(previous)
+    assert told == [None, 4.5]  # nothing known the first time; then what the last compile took
+
+
+def test_the_small_call_layout_changes_no_result():
+    """Few worlds: obstacles padded to their bucket, one chunk per stage; the same bits as without."""
+    env5 = ia.make_env([10.0, 5.0], [[2.5, 4.8, 0.4], [4.0, 5.6, 0.5], [5.5, 4.4, 0.5], [7.0, 5.2, 0.4], [8.5, 4.6, 0.3]])
+    for env in (ENV, env5):
+        _same(plan_portfolio(START, env), plan_portfolio(START, env, batch=PortfolioBatch(few=0)))
