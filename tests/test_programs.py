@@ -133,6 +133,8 @@ def test_compile_times_give_the_next_estimate(tmp_path):
 
 def test_the_small_call_layout_changes_no_result():
     """Few worlds: obstacles padded to their bucket, one chunk per stage; the same bits as without."""
-    env5 = ia.make_env([10.0, 5.0], [[2.5, 4.8, 0.4], [4.0, 5.6, 0.5], [5.5, 4.4, 0.5], [7.0, 5.2, 0.4], [8.5, 4.6, 0.3]])
+    env5 = ia.make_env(
+        [10.0, 5.0], [[2.5, 4.8, 0.4], [4.0, 5.6, 0.5], [5.5, 4.4, 0.5], [7.0, 5.2, 0.4], [8.5, 4.6, 0.3]]
+    )
     for env in (ENV, env5):
         _same(plan_portfolio(START, env), plan_portfolio(START, env, batch=PortfolioBatch(few=0)))
