@@ -11,8 +11,8 @@ About thirty names live here; the rest are in namespaces, loaded on first use:
 ``ia.potentials``, ``ia.planner``, ``ia.batch``, ``ia.layout`` (a world's
 arrays), ``ia.metrics``, ``ia.sweep``, ``ia.portfolio``, ``ia.shortcut``,
 ``ia.collision``, ``ia.worlds``, ``ia.shortest``, ``ia.io``, ``ia.plotting``,
-``ia.process`` (XLA flags: call ``ia.process.configure(...)`` before JAX's first
-computation), ... (:data:`NAMESPACES`).
+``ia.process`` (XLA flags), ... (:data:`NAMESPACES`). In a notebook, call
+``ia.configure(cache=True, devices="all")`` first: what the ``iapf`` command sets up.
 
 Layers (imports go one way): the numerical core -> ``io`` and ``plotting`` -> ``cli``.
 """
@@ -59,6 +59,7 @@ _EXPORTS = {
     "load_config": ".io.config",
     "load_paper_problems": ".io.config",
     "enable_compilation_cache": ".cache",
+    "configure": ".process",
 }
 
 # Submodules reachable as attributes (``ia.portfolio.score_gains``), loaded on first use.
@@ -142,6 +143,7 @@ if TYPE_CHECKING:
     from .portfolio import plan_portfolio as plan_portfolio
     from .potentials import potential as potential
     from .potentials import register_method as register_method
+    from .process import configure as configure
     from .shortest import shortest_path as shortest_path
     from .sweep import Grid as Grid
     from .sweep import Random as Random

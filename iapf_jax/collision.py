@@ -9,11 +9,13 @@ written for one path; ``vmap`` them for many. Obstacles masked out by
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from .potentials import norm2
 from .types import Array, Env
 
 __all__ = [
+    "host_clearance",
     "path_clearance",
     "path_is_clear",
     "polyline_length",
@@ -41,6 +43,49 @@ def path_clearance(points: Array, count: Array | int, env: Env) -> Array:
     a, b, first = _segments(points, count)
     per = jnp.min(_clearances(a, b, env), axis=1, initial=jnp.inf)
     return jnp.min(jnp.where(first, per, jnp.inf), initial=jnp.inf)
+
+
+def host_clearance(points, n_points, env, chunk: int = 256) -> np.ndarray:
+    """(W,) float64 least clearance of each polyline ``points[w, :n_points[w]]`` ((W, P, 2)) to world ``w``
+    of ``env`` (stacked, W worlds; or one world for all), in NumPy float64 on the host.
+
+    Each segment's distance to each disc centre (the nearest point of the segment, clamped to its ends),
+    minus the disc's radius and the robot radius; masked obstacles ignored. A single point is measured
+    as a point; inf with no obstacles; nan where ``n_points`` is 0.
+    """
+    pts = np.asarray(points, np.float64)
+    n = np.asarray(n_points).reshape(-1)
+    w, size = pts.shape[0], pts.shape[1]
+    obs = np.asarray(env.obstacles, np.float64)
+    per_world = obs.ndim == 3
+    out = np.full(w, np.nan)
+    for lo in range(0, w, chunk):
+        hi = min(lo + chunk, w)
+        sel = slice(lo, hi) if per_world else slice(None)
+        c = np.broadcast_to(obs[sel] if per_world else obs[None], (hi - lo,) + obs.shape[-2:])
+        rad = np.asarray(env.obstacle_radius, np.float64)
+        rad = np.broadcast_to(rad[sel] if per_world and rad.ndim == 2 else rad, c.shape[:2])
+        robot = np.asarray(env.robot_radius, np.float64)
+        robot = np.broadcast_to(robot[sel] if per_world and robot.ndim == 1 else robot, (hi - lo,))
+        mask = np.ones(c.shape[:2], bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
+        mask = np.broadcast_to(mask[sel] if per_world and mask.ndim == 2 else mask, c.shape[:2])
+        p = pts[lo:hi]
+        k = np.maximum(n[lo:hi], 1)
+        a = p[:, :-1] if size > 1 else p
+        b = p[:, 1:] if size > 1 else p
+        seg = np.arange(a.shape[1])[None] < (k - 1)[:, None]  # the real segments
+        b = np.where(seg[..., None], b, a)  # the rest collapsed to a point
+        use = seg | (np.arange(a.shape[1])[None] == 0)  # at least the first (a single point)
+        ab = b - a  # (w, S, 2)
+        l2 = (ab * ab).sum(-1)
+        ac = c[:, None] - a[:, :, None]  # (w, S, N, 2)
+        t = np.where(l2[..., None] > 0, (ac * ab[:, :, None]).sum(-1) / np.where(l2 > 0, l2, 1)[..., None], 0.0)
+        near = a[:, :, None] + np.clip(t, 0.0, 1.0)[..., None] * ab[:, :, None]
+        d = np.hypot(*(c[:, None] - near).transpose(3, 0, 1, 2)) - rad[:, None] - robot[:, None, None]
+        d = np.where(mask[:, None] & use[..., None], d, np.inf)
+        got = d.min(axis=(1, 2), initial=np.inf)
+        out[lo:hi] = np.where(n[lo:hi] > 0, got, np.nan)
+    return out
 
 
 def _segments(points: Array, count) -> tuple[Array, Array, Array]:

@@ -5,9 +5,9 @@ computation), so a profile must be applied before that. The ``iapf`` command,
 the Dask workers, the benchmarks and the tests all apply one from here; a
 library user who wants what a command gets calls, before any JAX work::
 
-    import iapf_jax.process
-    iapf_jax.process.configure("best", "float64")  # what `iapf run --planner best` runs with
-    import iapf_jax as ia                 # ... then plan as usual
+    import iapf_jax as ia
+    ia.configure("best", "float64", cache=True, devices="all")  # what `iapf run --planner best` runs with
+    ...                                                          # then plan as usual
 
 The profiles (:data:`PROFILES`):
 
@@ -122,15 +122,68 @@ def xla_flags(profile: str | Profile, precision: str | None, flags: str = "", ho
     return out
 
 
-def configure(profile: str | Profile = "paper", precision: str | None = None, host_devices: int | None = None):
-    """Applies ``profile`` to this process's ``XLA_FLAGS`` (see :func:`xla_flags`); call it before JAX's
-    first computation (:func:`backend_started` tells whether it is too late). Returns the flags set.
+def configure(
+    profile: str | Profile = "paper",
+    precision: str | None = None,
+    host_devices: int | None = None,
+    *,
+    cache=None,
+    devices=None,
+    verbose: bool = True,
+    strict: bool = True,
+) -> str:
+    """Sets this process up as the ``iapf`` command does; call it before JAX's first computation.
 
-    ``precision="float64"`` adds the profile's float64 rule (``"paper"``: no FMA, so a run is the same bits
-    in any batch); None leaves FMA to XLA (what float32 work wants).
+    One call for a notebook or a script (``ia.configure(cache=True, devices="all", profile="best")``):
+
+    - ``profile`` (and ``precision``): the XLA flags of :data:`PROFILES` (see :func:`xla_flags`);
+      ``precision="float64"`` adds the profile's float64 rule (``"paper"``: no FMA, so a run is the same
+      bits in any batch); None leaves FMA to XLA (what float32 work wants).
+    - ``devices``: ``"all"`` one CPU host device per core (what ``plan_batch`` splits batches over), an
+      int that many; None: the profile's (``host_devices`` is the same setting, kept for old callers).
+    - ``cache``: True keeps compiled programs on disk (``$IAPF_CACHE_DIR``, else ``~/.cache/iapf-jax``:
+      :func:`~iapf_jax.cache.enable_compilation_cache`, with the program store, so that a fresh kernel
+      neither traces nor compiles what ran before); a path: that folder; None or False: as it is.
+    - ``verbose``: one line on stderr before the first compile of a program (as the ``iapf`` command
+      prints), so that a long first call does not look like a hang.
+
+    Returns the ``XLA_FLAGS`` set. Raises RuntimeError when JAX has already started its backend with other
+    flags (they no longer take effect: restart the kernel or the process, and call this first); with
+    ``strict=False`` it sets them all the same (for a child process to inherit: what the ``iapf`` command
+    does when a script calls its ``main`` after JAX work).
     """
-    os.environ["XLA_FLAGS"] = xla_flags(profile, precision, os.environ.get("XLA_FLAGS", ""), host_devices)
-    return os.environ["XLA_FLAGS"]
+    if devices is not None:
+        if devices == "all":
+            host_devices = os.cpu_count() or 1
+        elif isinstance(devices, int) and not isinstance(devices, bool) and devices >= 1:
+            host_devices = devices
+        else:
+            raise ValueError(f'configure: devices must be "all" or a positive int, got {devices!r}')
+    flags = xla_flags(profile, precision, os.environ.get("XLA_FLAGS", ""), host_devices)
+    if strict and backend_started() and flags != os.environ.get("XLA_FLAGS", ""):
+        raise RuntimeError(
+            "configure: JAX has already started with other XLA flags "
+            f"({os.environ.get('XLA_FLAGS', '') or 'none'}; wanted {flags}); they take effect only before "
+            "the first JAX computation: restart the kernel (or process) and call iapf_jax.configure(...) first"
+        )
+    os.environ["XLA_FLAGS"] = flags
+    if cache is not None and cache is not False:
+        from .cache import enable_compilation_cache
+
+        enable_compilation_cache(None if cache is True else cache, on_compile=_tell if verbose else None)
+    elif verbose:
+        from .programs import enable_program_store, program_store
+
+        if program_store() is None:
+            enable_program_store(None, on_compile=_tell)
+    return flags
+
+
+def _tell(note: str, estimate_s: float | None) -> None:
+    import sys
+
+    about = f", about {estimate_s:.0f} s" if estimate_s else ""
+    print(f"iapf_jax: compiling {note} (once per machine and version{about}) ...", file=sys.stderr, flush=True)
 
 
 def hoist_small_loops(threshold: int = SMALL_LOOP_BYTES) -> None:

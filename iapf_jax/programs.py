@@ -430,3 +430,19 @@ def _remember(folder: Path, kind: str, seconds: float) -> None:
         atomic_write_bytes(path, json.dumps(times, indent=1, sort_keys=True).encode())
     except OSError:
         pass  # an estimate is a nicety
+
+
+def _from_environment() -> None:
+    """``$IAPF_CACHE_DIR`` set (and ``$IAPF_NO_CACHE`` not): the library keeps its programs there, as the
+    ``iapf`` command does."""
+    if not os.environ.get("IAPF_CACHE_DIR") or os.environ.get("IAPF_NO_CACHE", "") not in ("", "0"):
+        return
+    from .cache import enable_compilation_cache
+
+    try:
+        enable_compilation_cache()
+    except OSError as err:
+        warnings.warn(f"IAPF_CACHE_DIR: no compilation cache ({err.strerror or err})", ProgramStoreWarning, 2)
+
+
+_from_environment()

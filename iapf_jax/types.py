@@ -109,12 +109,18 @@ class Params(NamedTuple):
       n_adapt: the ``n`` of eq 20 (adaptive radius); 1 reproduces the paper.
       c: step length (eqs 10-11).
       tol: goal tolerance; the run stops at the first point closer than this.
+
+    The defaults are for a first own map in the paper's 10 x 10 field: I-APF with them reached the goal in
+    95% of 180 random worlds of 8-14 discs and goal clusters (``benchmarks/defaults.py``; the former
+    defaults, xi 0.15, eta 2, m 0.1, in 1%: a switch that soft leaves the repulsion on everywhere). The
+    paper's environments keep their own gains (``configs/paper``); for arbitrary maps use
+    :func:`~iapf_jax.portfolio.plan_portfolio` (``iapf run --planner best``).
     """
 
-    xi: Array | float = 0.15
-    eta: Array | float = 2.0
+    xi: Array | float = 0.5
+    eta: Array | float = 0.5
     r: Array | float = 4.0
-    m: Array | float = 0.1
+    m: Array | float = 6.0
     n_aux: Array | float = 3.0
     n_adapt: Array | float = 1.0
     c: Array | float = 0.01

@@ -432,7 +432,7 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds)
     ws, starts, env = worlds
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in ia.Params(xi=jnp.array([0.21, 0.4]), m=6.0, c=0.2)))
     checks = []
-    counting = real._replace(check=lambda *a: checks.append(a[-1]) or real.check(*a))
+    counting = real._replace(check=lambda *a, **k: checks.append(a[-1]) or real.check(*a, **k))
     plan_portfolio(starts, env, gains, stages=counting)
     assert checks and not any(checks)  # shortcuts worked: no path checked segment by segment
 
@@ -449,8 +449,8 @@ def test_portfolio_without_a_shortcut_falls_back_to_the_checked_own_path(worlds)
         np.testing.assert_array_equal(getattr(fallback, f), getattr(own, f), err_msg=f)
     # the own paths are kept only as checked: every check refusing, no world has a path
 
-    def refusing(traj, steps, world, size, check):
-        pts, clear = real.check(traj, steps, world, size, check)
+    def refusing(traj, steps, world, size, check, margin=0.0):
+        pts, clear = real.check(traj, steps, world, size, check, margin=margin)
         return pts, clear & (not check)
 
     refused = plan_portfolio(starts, env, gains, stages=real._replace(shortcut=failed, check=refusing))
@@ -490,7 +490,8 @@ def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds):
         return real.shortcut(paths, env, *a)
 
     spying = real._replace(near=spy, shortcut=counted)
-    pruned = plan_portfolio(starts, env, gains, stages=spying)
+    chunked = pf.PortfolioBatch(few=0)  # the layout of large batches (a small call uses every slot)
+    pruned = plan_portfolio(starts, env, gains, stages=spying, batch=chunked)
     n_near, n_real = (np.concatenate(x) for x in zip(*counts))
     assert np.all(n_near <= n_real) and n_near.sum() < n_real.sum()
     assert min(slots) < env.obstacles.shape[1]  # some chunks compiled for fewer obstacle slots
@@ -499,7 +500,7 @@ def test_shortcuts_leave_out_only_obstacles_that_cannot_touch_them(worlds):
         per = broadcast_per_run(env, paths.shape[0])
         return per, np.full(paths.shape[0], per.obstacles.shape[1])
 
-    whole = plan_portfolio(starts, env, gains, stages=real._replace(near=every))
+    whole = plan_portfolio(starts, env, gains, stages=real._replace(near=every), batch=chunked)
     assert np.any(whole.status == ia.Status.REACHED)
     for f in pf.PortfolioResult._fields:
         np.testing.assert_array_equal(getattr(pruned, f), getattr(whole, f), err_msg=f)

@@ -55,7 +55,7 @@ def _main(argv):
     try:
         args = build_parser().parse_args(argv)
         best = getattr(args, "planner", None) == "best"
-        configure("best" if best else "paper", getattr(args, "precision", None))
+        configure("best" if best else "paper", getattr(args, "precision", None), verbose=False, strict=False)
         if args.no_cache or cache_disabled() or not use_cache():  # nothing kept: only the message
             enable_program_store(None, on_compile=lambda note, est: _tell_compile(note, est, kept=False))
         return args.func(args)

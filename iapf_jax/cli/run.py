@@ -9,18 +9,24 @@ compiles once per step limit.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
+import math
 import sys
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
 from .. import plotting
 from ..collision import polyline_length
-from ..io.config import load_config
+from ..io.atomic import atomic_write_bytes
+from ..io.config import given_gains, load_config
 from ..layout import pad_env, stack_envs
 from ..planner import plan, plan_path
 from ..portfolio import (
+    PORTFOLIO_MARGIN,
     PORTFOLIO_OPTIONS,
     PortfolioBatch,
     PortfolioOptions,
@@ -37,6 +43,7 @@ from .common import (
     add_method,
     add_precision,
     check_figure_path,
+    check_output_path,
     dtype_of,
     dumps,
     finite_or_none,
@@ -47,7 +54,7 @@ from .common import (
 )
 
 _COLUMNS = ["name", "method", "status", "steps", "e_rg", "d_trav", "min_clearance", "final"]
-_BEST_COLUMNS = ["name", "planner", "status", "steps", "e_rg", "d_trav", "length", "final"]
+_BEST_COLUMNS = ["name", "planner", "status", "steps", "e_rg", "d_trav", "length", "min_clearance", "final"]
 
 
 def add_parser(sub) -> None:
@@ -64,8 +71,22 @@ def add_parser(sub) -> None:
         help="paper: the paper's planner with the config's gains (default); best: for arbitrary maps "
         "(I-APF+, a gain portfolio, shortcutting; the config's tol and max_steps, the portfolio's gains)",
     )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help=f"with --planner best: the least clearance of the path, every segment M or more from every disc "
+        f"plus the robot radius (default {PORTFOLIO_MARGIN}: 1%% of the paper's 10 x 10 field)",
+    )
     p.add_argument("--path", action="store_true", help="with --json: add the path ([[x, y], ...]) and its length")
     p.add_argument("--plot", metavar="PATH", help="draw the path(s) to PATH (.png, .pdf or .svg)")
+    p.add_argument(
+        "--path-out",
+        metavar="FILE",
+        help="write each config's path to FILE: .csv (columns config, name, point, x, y; point 0 is the "
+        "start) or .json (a list of {config, name, status, length, path: [[x, y], ...]})",
+    )
     p.set_defaults(func=main)
 
 
@@ -75,9 +96,26 @@ def main(args) -> int:
         raise UsageError("--path: needs --json (the path is a field of each JSON line)")
     if args.planner == "best" and (args.method != "iapf" or args.no_aux):
         raise UsageError("--planner best: picks its own method; drop --method and --no-aux")
-    problems = [load_config(p, dtype_of(args.precision)) for p in args.configs]
+    best = args.planner == "best"
+    if args.margin is not None and not best:
+        raise UsageError("--margin: goes with --planner best (the paper's planner keeps no margin)")
+    if args.margin is not None and not (math.isfinite(args.margin) and args.margin >= 0):
+        raise UsageError(f"--margin must be a finite number >= 0, got {args.margin}")
+    problems = [load_config(p, dtype_of(args.precision), gains=not best) for p in args.configs]
+    with_gains = [p for p in args.configs if best and given_gains(p)]
+    if with_gains:  # never silently ignored
+        which = with_gains[0] if len(with_gains) == 1 else f"{len(with_gains)} of the configs"
+        print(
+            f"iapf: note: --planner best plans with its own gain portfolio; the gains of {which} are not used "
+            "(a config for it needs only [env], and tol and max_steps in [params])",
+            file=sys.stderr,
+        )
     if args.plot:
         check_figure_path(args.plot, "--plot")
+    if args.path_out:
+        if Path(args.path_out).suffix.lower() not in (".csv", ".json"):
+            raise UsageError(f"--path-out {args.path_out}: the name must end in .csv or .json")
+        check_output_path(args.path_out, "--path-out")
     n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
     if args.planner == "best":
         n = PortfolioBatch().bucket(n_obs) if len(problems) <= PortfolioBatch().few else n_obs
@@ -89,6 +127,9 @@ def main(args) -> int:
             rows, paths = _run_paper(args, problems)
     if not args.json:
         print(format_table(rows, _BEST_COLUMNS if args.planner == "best" else _COLUMNS))
+    if args.path_out:
+        write_paths(args.path_out, rows, paths)
+        print(f"wrote {args.path_out}", file=sys.stderr)
     if args.plot:
         if args.planner == "best":
             label = "best"
@@ -99,13 +140,38 @@ def main(args) -> int:
     return 0
 
 
+def write_paths(path, rows: list[dict], paths: list[np.ndarray]) -> None:
+    """Each row's path ((P, 2) points; point 0 the start) to ``path``, .csv or .json, written whole or not at all."""
+    path = Path(path)
+    if path.suffix.lower() == ".json":
+        out = [
+            {
+                "config": r["config"],
+                "name": r["name"],
+                "status": r["status"],
+                "length": finite_or_none(polyline_length(jnp.asarray(p), len(p))) if len(p) > 1 else 0.0,
+                "path": np.asarray(p, float).tolist(),
+            }
+            for r, p in zip(rows, paths)
+        ]
+        atomic_write_bytes(path, (dumps(out, indent=1) + "\n").encode())
+        return
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["config", "name", "point", "x", "y"])
+    for r, p in zip(rows, paths):
+        for i, (x, y) in enumerate(np.asarray(p, float).tolist()):
+            w.writerow([r["config"], r["name"], i, repr(x), repr(y)])
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
 def _run_paper(args, problems):
     n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
     rows, paths = [], []
     for path, prob in zip(args.configs, problems):
         opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps)
         env = pad_env(prob.env, n_obs)  # one compile for all the configs (padding changes no result)
-        if args.plot or args.path:  # buffers sized to the run, not to max_steps
+        if args.plot or args.path or args.path_out:  # buffers sized to the run, not to max_steps
             try:
                 res = plan_path(prob.start, prob.params, env, opts)
             except ValueError as err:
@@ -139,7 +205,8 @@ def _run_best(args, problems):
     tol = jnp.stack([jnp.asarray(p.params.tol, dtype) for p in problems])
     opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=max(p.max_steps for p in problems))
     gains, mirror = default_gains(dtype), default_mirror()
-    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(), tol=tol, mirror=mirror)
+    margin = PORTFOLIO_MARGIN if args.margin is None else args.margin
+    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(margin=margin), tol=tol, mirror=mirror)
     rows, paths = [], []
     for i, (path, prob) in enumerate(zip(args.configs, problems)):
         poly = res.path(i)

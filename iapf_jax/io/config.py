@@ -40,12 +40,14 @@ from ..paper import PAPER_TABLE3
 from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, Env, Params, Problem, param_bound_error, precision_error
 
 __all__ = [
+    "BEST_DEFAULTS",
     "ConfigError",
     "check_goal",
     "check_start",
     "config_dir",
     "config_dir_default",
     "dump_config",
+    "given_gains",
     "load_config",
     "load_paper_problems",
     "problem_from_dict",
@@ -135,13 +137,21 @@ def check_goal(env: Env, source: str) -> None:
         raise ConfigError(f"{source}: env.goal: {goal} is inside obstacle {hit[0]} ({hit[1]})")
 
 
-def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Problem:
+# What a config for ``--planner best`` (the portfolio: its own gains) may leave out: the whole [params]
+# table, or any key of it (these defaults then).
+BEST_DEFAULTS = {"c": 0.01, "tol": 0.01, "max_steps": 5000}
+
+
+def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains: bool = True) -> Problem:
     """Validates a parsed config (the TOML's dict) and builds a :class:`Problem`.
 
     Args:
       data: mapping with tables ``env`` and ``params``.
       source: name used in error messages (usually the file path).
       dtype: float dtype of the arrays (default: JAX's default float).
+      gains: whether the config must give its gains; False (a config for the gain portfolio,
+        ``--planner best``): ``[params]`` and each of its keys may be left out (``Params()``'s gains
+        and :data:`BEST_DEFAULTS` then).
 
     Raises:
       ConfigError: with a one-line message naming ``source`` and the key.
@@ -150,13 +160,17 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     dtype = np.dtype(dtype or jnp.zeros(()).dtype)
     if not isinstance(data, Mapping):
         raise ConfigError(f"{src}: expected a table with [env] and [params]")
-    _check_keys(src, "", data, ("env", "params"), ("world",))
-    env_t, par_t = data["env"], data["params"]
+    _check_keys(src, "", data, ("env", "params") if gains else ("env",), ("world",) if gains else ("world", "params"))
+    env_t, par_t = data["env"], data.get("params", {})
     for name, t in (("env", env_t), ("params", par_t), ("world", data.get("world", {}))):
         if not isinstance(t, Mapping):
             raise ConfigError(f"{src}: {name}: expected a table, got {type(t).__name__}")
     _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
-    _check_keys(src, "params", par_t, _PARAMS_REQUIRED, _PARAMS_OPTIONAL)
+    if gains:
+        _check_keys(src, "params", par_t, _PARAMS_REQUIRED, _PARAMS_OPTIONAL)
+    else:
+        _check_keys(src, "params", par_t, (), _PARAMS_REQUIRED + tuple(_PARAMS_OPTIONAL))
+        par_t = {**Params()._asdict(), **BEST_DEFAULTS, **par_t}
 
     start = _vector(src, "env.start", env_t["start"], (2,), dtype)
     goal = _vector(src, "env.goal", env_t["goal"], (2,), dtype)
@@ -197,8 +211,8 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None) -> Pr
     return Problem(start=jnp.asarray(start, dtype), params=params, env=env, name=name, max_steps=max_steps)
 
 
-def load_config(path: str | Path, dtype=None) -> Problem:
-    """Reads and validates one TOML config.
+def load_config(path: str | Path, dtype=None, gains: bool = True) -> Problem:
+    """Reads and validates one TOML config (``gains``: as :func:`problem_from_dict`).
 
     Raises:
       ConfigError: missing file, malformed TOML or any invalid value; the message
@@ -215,7 +229,14 @@ def load_config(path: str | Path, dtype=None) -> Problem:
         data = tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: malformed TOML: {str(err).splitlines()[0]}") from None
-    return problem_from_dict(data, str(path), dtype)
+    return problem_from_dict(data, str(path), dtype, gains)
+
+
+def given_gains(path: str | Path) -> list[str]:
+    """The gain keys (``types.GAINS``) a config's ``[params]`` gives (read again: call after :func:`load_config`)."""
+    data = tomllib.loads(Path(path).read_bytes().decode("utf-8"))
+    par = data.get("params", {})
+    return [k for k in GAINS if isinstance(par, Mapping) and k in par]
 
 
 def dump_config(problem: Problem) -> str:

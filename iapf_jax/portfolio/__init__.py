@@ -17,6 +17,7 @@ from .defaults import DEFAULT_PORTFOLIO as DEFAULT_PORTFOLIO
 from .defaults import PORTFOLIO_OPTIONS as PORTFOLIO_OPTIONS
 from .defaults import default_gains as default_gains
 from .defaults import default_mirror as default_mirror
+from .options import PORTFOLIO_MARGIN as PORTFOLIO_MARGIN
 from .options import PortfolioBatch as PortfolioBatch
 from .options import PortfolioOptions as PortfolioOptions
 from .options import PortfolioResult as PortfolioResult
@@ -28,6 +29,7 @@ __all__ = [
     "PORTFOLIO_OPTIONS",
     "PortfolioBatch",
     "PortfolioOptions",
+    "PORTFOLIO_MARGIN",
     "PortfolioResult",
     "Stages",
     "default_gains",

@@ -45,23 +45,25 @@ _CHUNK = 256
 _MIN_NEAR = 4
 
 
-def check_paths(traj: np.ndarray, steps: np.ndarray, world, size: int, check: bool) -> tuple[np.ndarray, np.ndarray]:
-    """(the paths ``traj[:, :steps + 1]`` (L, T, 2) resampled to ``size`` points, whether each is clear of
-    ``world``; without ``check``, not checked: all True), NumPy; ``traj`` padded to a power of two of T
-    (one compiled shape each)."""
+def check_paths(
+    traj: np.ndarray, steps: np.ndarray, world, size: int, check: bool, margin: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(the paths ``traj[:, :steps + 1]`` (L, T, 2) resampled to ``size`` points, whether each keeps a
+    clearance above ``margin`` from ``world``; without ``check``, not checked: all True), NumPy; ``traj``
+    padded to a power of two of T (one compiled shape each)."""
     t_pad = int(pow2(traj.shape[1]))
     if t_pad > traj.shape[1]:
         traj = np.concatenate([traj, np.repeat(traj[:, -1:], t_pad - traj.shape[1], axis=1)], axis=1)
-    sampled, ok = _resample_check(traj, steps + 1, world, size, check, split_devices(traj.shape[0]))
+    sampled, ok = _resample_check(traj, steps + 1, world, float(margin), size, check, split_devices(traj.shape[0]))
     return np.asarray(sampled), np.asarray(ok)
 
 
 @stored_jit(static_argnames=("size", "check", "devs"))
-def _resample_check(traj, count, env, size: int, check: bool, devs):
+def _resample_check(traj, count, env, margin, size: int, check: bool, devs):
     e_axes = env_axes(env)
 
     def one(t, c, e):
-        return resample(t, c, size), path_is_clear(t, c, e) if check else jnp.bool_(True)
+        return resample(t, c, size), path_is_clear(t, c, e, margin) if check else jnp.bool_(True)
 
     def local(traj, count, env):
         return jax.vmap(one, in_axes=(0, 0, e_axes))(traj, count, env)
@@ -69,15 +71,26 @@ def _resample_check(traj, count, env, size: int, check: bool, devs):
     return split_map(local, devs, (traj, count, env), (0, 0, e_axes))
 
 
-@stored_jit(static_argnames=("settings", "devs"))
 def shortcut_paths(paths, env, settings: PortfolioOptions, devs):
     """:func:`~iapf_jax.shortcut.shortcut` of each (size, 2) resampled path (its points all kept as
     vertices), ``settings.passes`` passes: (points, n_points, length, ok); split over ``devs``."""
+    return _shortcut_paths(paths, env, settings.margin, settings.passes, devs)
+
+
+def refine_paths(points, n_points, env, settings: PortfolioOptions, devs):
+    """:func:`~iapf_jax.shortcut.refine` of each shortcut ((size, 2) points, n_points) by
+    ``settings.passes - 1`` passes: (points, n_points, length); split over ``devs``."""
+    return _refine_paths(points, n_points, env, settings.margin, settings.passes, devs)
+
+
+# The margin is an argument, not a static setting: a program for every margin would compile again.
+@stored_jit(static_argnames=("passes", "devs"))
+def _shortcut_paths(paths, env, margin, passes: int, devs):
     e_axes = env_axes(env)
     size = paths.shape[1]
 
     def one(p, e):
-        sc = shortcut(p, size, e, size, settings.passes, settings.margin)
+        sc = shortcut(p, size, e, size, passes, margin)
         return sc.points, sc.n_points, sc.length, sc.ok
 
     def local(paths, env):
@@ -86,14 +99,12 @@ def shortcut_paths(paths, env, settings: PortfolioOptions, devs):
     return split_map(local, devs, (paths, env), (0, e_axes))
 
 
-@stored_jit(static_argnames=("settings", "devs"))
-def refine_paths(points, n_points, env, settings: PortfolioOptions, devs):
-    """:func:`~iapf_jax.shortcut.refine` of each shortcut ((size, 2) points, n_points) by
-    ``settings.passes - 1`` passes: (points, n_points, length); split over ``devs``."""
+@stored_jit(static_argnames=("passes", "devs"))
+def _refine_paths(points, n_points, env, margin, passes: int, devs):
     e_axes = env_axes(env)
 
     def one(p, k, e):
-        sc = refine(Shortcut(p, k, jnp.zeros((), p.dtype), jnp.bool_(True)), e, settings.passes - 1, settings.margin)
+        sc = refine(Shortcut(p, k, jnp.zeros((), p.dtype), jnp.bool_(True)), e, passes - 1, margin)
         return sc.points, sc.n_points, sc.length
 
     def local(points, n_points, env):
@@ -108,7 +119,7 @@ class Stages(NamedTuple):
     Attributes:
       run: the portfolio's batch, ``plan_batch_traced``'s signature:
         :func:`~iapf_jax.batch.plan_batch_traced`.
-      check: ``(traj, steps, world, size, check) -> (sampled, clear)``: :func:`check_paths`.
+      check: ``(traj, steps, world, size, check, margin=) -> (sampled, clear)``: :func:`check_paths`.
       shortcut: ``(paths, env, settings, devs) -> (points, n_points, length, ok)``: :func:`shortcut_paths`
         (called with ``settings.passes == 1``).
       refine: ``(points, n_points, env, settings, devs) -> (points, n_points, length)``: :func:`refine_paths`.
@@ -223,10 +234,10 @@ def _traced(c: Candidates, ctx: _Context, sel: np.ndarray):
 def paths_from_trace(c: Candidates, ctx: _Context, live: np.ndarray) -> None:
     """The ``live`` candidates' paths from the batch's trace, resampled; checked segment by segment only
     without shortcutting (a shortcut is clear by construction)."""
-    check = not ctx.settings.shortcut
+    check, m = not ctx.settings.shortcut, ctx.settings.margin
     for part, pad, traj, got in _traced(c, ctx, live):
         s_pts, is_clear = ctx.stages.check(
-            traj, ctx.steps[c.rows[pad]], take_rows(ctx.env, c.worlds[pad]), c.sampled.shape[1], check
+            traj, ctx.steps[c.rows[pad]], take_rows(ctx.env, c.worlds[pad]), c.sampled.shape[1], check, margin=m
         )
         c.sampled[part] = s_pts[: len(part)]
         c.ok[part] = got
@@ -247,7 +258,8 @@ def record_again(c: Candidates, ctx: _Context, live: np.ndarray) -> None:
                 runs.starts[r], params, take_rows(runs.env, r), ctx.options, n_seg
             )
             unmirror_paths(traj, runs.flip[r], runs.starts[r])
-            s_pts, is_clear = ctx.stages.check(traj, steps, take_rows(ctx.env, c.worlds[pad]), c.sampled.shape[1], True)
+            world = take_rows(ctx.env, c.worlds[pad])
+            s_pts, is_clear = ctx.stages.check(traj, steps, world, c.sampled.shape[1], True, margin=ctx.settings.margin)
             n = len(part)
             c.sampled[part], c.n_steps[part], c.d_trav[part] = s_pts[:n], steps[:n], d_trav[:n]
             c.ok[part] = reached[:n]
@@ -305,7 +317,8 @@ def choose(c: Candidates, ctx: _Context) -> None:
     again = np.flatnonzero(c.ok & ~better & fits & ~c.checked)
     size = c.sampled.shape[1]
     for part, pad, traj, _ in _traced(c, ctx, again):
-        _, is_clear = ctx.stages.check(traj, ctx.steps[c.rows[pad]], take_rows(ctx.env, c.worlds[pad]), size, True)
+        world = take_rows(ctx.env, c.worlds[pad])
+        _, is_clear = ctx.stages.check(traj, ctx.steps[c.rows[pad]], world, size, True, margin=ctx.settings.margin)
         c.clear[part] = np.asarray(is_clear)[: len(part)]
     own = c.ok & ~better & fits & c.clear
     c.points[own], c.n_points[own], c.length[own] = c.sampled[own], size, c.d_trav[own]

@@ -11,11 +11,11 @@ import jax
 import numpy as np
 
 from ..layout import is_per_world
-from ..shortcut import DEFAULT_MARGIN, DEFAULT_PASSES, DEFAULT_SIZE
+from ..shortcut import DEFAULT_PASSES, DEFAULT_SIZE
 from ..types import GAINS, Env, Params, Status
 from ..util import finite_or_none
 
-__all__ = ["PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
+__all__ = ["PORTFOLIO_MARGIN", "PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
 
 
 class PortfolioResult(NamedTuple):
@@ -37,6 +37,9 @@ class PortfolioResult(NamedTuple):
       reached: (W, K) bool: which gain sets reached the goal.
       steps: (W, K) int32 steps of every run.
       final: (W, K, 2) the final point of every run, in the world (a mirrored run's reflected back).
+      clearance: (W,) float64 the least clearance of the polyline, every segment measured exactly
+        (:func:`~iapf_jax.collision.host_clearance`): at least ``PortfolioOptions.margin`` wherever a
+        path was found; inf with no obstacles, nan where no path was found.
     """
 
     status: np.ndarray
@@ -48,6 +51,7 @@ class PortfolioResult(NamedTuple):
     reached: np.ndarray
     steps: np.ndarray
     final: np.ndarray
+    clearance: np.ndarray
 
     def path(self, i: int) -> np.ndarray:
         """(n_points[i], 2) the polyline of world ``i`` (empty where no path was found)."""
@@ -74,11 +78,16 @@ class PortfolioResult(NamedTuple):
             "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in _RECORD_GAINS} if won >= 0 else None,
             "mirrored": bool(np.asarray(mirror)[won]) if won >= 0 else None,
             "final": [float(final[0]), float(final[1])],
+            "min_clearance": finite_or_none(self.clearance[i]) if won >= 0 else None,
         }
 
 
 # The gain-set fields a record names: the gains and the step length.
 _RECORD_GAINS = (*GAINS, "c")
+
+
+# The portfolio's default clearance margin (PortfolioOptions.margin).
+PORTFOLIO_MARGIN = 0.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,16 +98,23 @@ class PortfolioOptions:
       top: reached runs per world shortcut (the shortest by D_trav);
         the default, 4, is at least the 3 sets of the default portfolio, so
         every reached run is, as it was trained.
-      size, passes, margin: the shortcut's (:func:`iapf_jax.shortcut.shortcut`); every
+      size, passes: the shortcut's (:func:`iapf_jax.shortcut.shortcut`); every
         candidate gets the first pass, and only each world's shortest after it
         the further ``passes - 1`` (:func:`iapf_jax.shortcut.refine`).
+      margin: the least clearance of the answer: every segment of the path keeps more than this from
+        every disc's surface plus the robot radius (a shortcut's segments are tested with it, a run's
+        own path is checked with it; ``PortfolioResult.clearance`` measures it). The default,
+        :data:`PORTFOLIO_MARGIN` = 0.1, is 1% of the 10 x 10 field of the paper and of the suite:
+        on 280 suite worlds it cost 0.6% of path length on average (14% at most) and no world its path
+        (docs/any-map.md, "The clearance margin"). A world of another scale wants its own.
+        It is an argument of the compiled programs, not part of them: another margin compiles nothing.
       shortcut: False keeps the runs' own paths (resampled to ``size`` points).
     """
 
     top: int = 4
     size: int = DEFAULT_SIZE
     passes: int = DEFAULT_PASSES
-    margin: float = DEFAULT_MARGIN
+    margin: float = PORTFOLIO_MARGIN
     shortcut: bool = True
 
     def __post_init__(self):

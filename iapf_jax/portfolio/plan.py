@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..collision import host_clearance
 from ..layout import check_env, first_slots, is_per_world, pad_host, take_rows, unmirror_paths
 from ..planner import as_start
 from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
@@ -152,16 +153,19 @@ def _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stag
     winner = np.where(found, order[np.arange(w), best], -1).astype(np.int32)
     # no path: COLLIDED when runs reached the goal but no collision-free path came of them, else gain set 0's status
     out_status = np.where(found, int(Status.REACHED), np.where(reached.any(axis=1), int(Status.COLLIDED), status[:, 0]))
+    points = c.points.reshape(len(rows), settings.size, 2)[pick]
+    n_points = np.where(found, c.n_points[pick], 0).astype(np.int32)
     return PortfolioResult(
         status=out_status.astype(np.int32),
-        points=c.points.reshape(len(rows), settings.size, 2)[pick],
-        n_points=np.where(found, c.n_points[pick], 0).astype(np.int32),
+        points=points,
+        n_points=n_points,
         length=np.where(found, length[np.arange(w), best], np.inf),
         d_trav=np.where(found, d_trav[np.arange(w), np.maximum(winner, 0)], np.inf),
         winner=winner,
         reached=reached,
         steps=steps,
         final=final.reshape(w, k, 2),
+        clearance=host_clearance(points, n_points, env),
     )
 
 
