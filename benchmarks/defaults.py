@@ -11,9 +11,10 @@ import itertools
 
 import jax.numpy as jnp
 import numpy as np
-from harness import cpu_model  # beside this file (it also sets JAX up)
 
 import iapf_jax as ia
+
+from harness import cpu_model  # beside this file (it also sets JAX up)
 
 FAMILIES = ("clutter_low", "clutter_mid", "goal_cluster")
 N = 60
