@@ -15,17 +15,23 @@ top-level call looks its program up by a key of
   Python, ``XLA_FLAGS``, the backend and its devices, and the CPU (model and
   feature flags: a program compiled for AVX-512 never runs on an AVX2 machine);
 
-and runs the executable it finds (``jax.experimental.serialize_executable``),
-else traces, compiles and keeps it. The bits are those of ``jax.jit``: the
-executable is the one ``jax.jit`` would compile (tested). Inside a trace
-(``vmap``, ``grad``, a user's ``jit``) a stored function is plain ``jax.jit``.
+and runs the traced and lowered program it finds (a ``jax.export``
+serialisation: StableHLO, no native code), else traces it and keeps it. The
+compile itself then comes from JAX's persistent compilation cache. The bits
+are those of ``jax.jit`` (tested). Inside a trace (``vmap``, ``grad``, a user's
+``jit``) a stored function is plain ``jax.jit``.
 
-Safety: a program file holds native code that this process runs. Each file
-carries a SHA-256 digest of its contents and its full key; a file that fails
-either (cut short, a bit flipped, a 0-byte file from a full disk) is removed
-with a warning and compiled again. The digest guards against damage, not
-against a person: keep the store (like JAX's own compilation cache, which
-also holds native code) in a folder only you can write.
+Why not the compiled executable itself (``jax.experimental.serialize_executable``):
+on XLA:CPU (jaxlib 0.10.2) an executable compiled after others in the same
+process could come back without some of its kernels ("NOT_FOUND: Function
+wrapped_iota not found") when loaded in another process; JAX's own cache,
+which reloads with the compile options, did not.
+
+Safety: each file carries a SHA-256 digest of its contents and its full key; a
+file that fails either (cut short, a bit flipped, a 0-byte file from a full
+disk) is removed with a warning and traced again. The digest guards against
+damage, not against a person: JAX's compilation cache beside it holds native
+code that is run unchecked, so keep the cache folder one that only you can write.
 """
 
 from __future__ import annotations
@@ -108,21 +114,20 @@ class ProgramStore:
         digest = hashlib.sha256(key.encode()).hexdigest()[:32]
         return self.folder / f"{name.rsplit('.', 1)[-1]}-{digest}{_SUFFIX}"
 
-    def get(self, name: str, key: str, lower: Callable):
-        """The executable of ``key`` and its input shardings (keyword arguments): from memory, else its
-        file, else ``lower().compile()`` (kept)."""
-        exe = self._memory.get(key)
-        if exe is not None:
-            return exe
+    def get(self, name: str, key: str, export: Callable):
+        """The program of ``key`` (a :class:`_Program`): from memory, else its file, else ``export()`` (a
+        ``jax.export.Exported`` and the output tree; kept)."""
+        prog = self._memory.get(key)
+        if prog is not None:
+            return prog
         path = self.path(name, key)
-        exe = self._read(path, key)
-        if exe is None:
-            exe = self._compile(name, path, key, lower)
+        prog = self._read(path, key)
+        if prog is None:
+            prog = self._export(path, key, export)
         else:
             self.loaded += 1
-        entry = (exe, exe.input_shardings[1])
-        self._memory[key] = entry
-        return entry
+        self._memory[key] = prog
+        return prog
 
     def first_call(self, key: str) -> None:
         """Notes ``key`` (a store with no folder): ``on_compile`` before the process's first new one."""
@@ -142,48 +147,37 @@ class ProgramStore:
         except FileNotFoundError:
             return None
         except OSError as err:
-            warnings.warn(f"cannot read {path} ({err.strerror or err}); compiling again", ProgramStoreWarning, 3)
+            warnings.warn(f"cannot read {path} ({err.strerror or err}); tracing again", ProgramStoreWarning, 3)
             return None
         try:
             entry = _unpack(data)
             if entry["key"] != key:
                 raise ValueError("written for another key")
-            from jax.experimental.serialize_executable import deserialize_and_load
-
-            by_id = {d.id: d for d in jax.devices()}
-            devices = [by_id[i] for i in entry["devices"]]  # where it ran (jaxlib's default: every device)
-            return deserialize_and_load(entry["blob"], entry["in_tree"], entry["out_tree"], execution_devices=devices)
-        except Exception as err:  # noqa: BLE001 - any damage: compile again
-            warnings.warn(f"damaged program file {path} removed ({err}); compiling again", ProgramStoreWarning, 3)
+            return _Program(jax.export.deserialize(bytearray(entry["blob"])), entry["out_tree"])
+        except Exception as err:  # noqa: BLE001 - any damage: trace again
+            warnings.warn(f"damaged program file {path} removed ({err}); tracing again", ProgramStoreWarning, 3)
             path.unlink(missing_ok=True)
             return None
 
-    def _compile(self, name: str, path: Path, key: str, lower: Callable):
+    def _export(self, path: Path, key: str, export: Callable):
         self._tell()
-        compiled = self._timed(lower, _NOTE.get())
+        note = _NOTE.get()
+        t = time.perf_counter()
+        exported, out_tree = export()
+        prog = _Program(exported, out_tree)
+        self.compiled += 1
         try:
-            from jax.experimental.serialize_executable import serialize
-
-            blob, in_tree, out_tree = serialize(compiled)
-            devices = [d.id for d in compiled.runtime_executable().local_devices()]
-            entry = dict(key=key, blob=blob, in_tree=in_tree, out_tree=out_tree, devices=devices)
+            entry = dict(key=key, blob=bytes(exported.serialize()), out_tree=out_tree)
             atomic_write_bytes(path, _pack(entry))
         except OSError as err:
             warnings.warn(f"cannot keep the program in {path} ({err.strerror or err})", ProgramStoreWarning, 3)
         except (ValueError, NotImplementedError, TypeError, pickle.PicklingError):
             pass  # a program JAX cannot serialise: kept in memory only
-        return compiled
-
-    def _timed(self, lower: Callable, note):
-        """``lower().compile()``, its seconds counted (in the note's too)."""
-        t = time.perf_counter()
-        compiled = lower().compile()
         seconds = time.perf_counter() - t
-        self.compiled += 1
         self.compile_s += seconds
         if note is not None:
             note[2][0] += seconds
-        return compiled
+        return prog
 
     def clear_memory(self) -> None:
         """Forgets the programs loaded in this process (the files stay): the next call reads its file."""
@@ -272,13 +266,39 @@ def stored_jit(fun=None, *, static_argnames=None, static_argnums=None):
         if store.folder is None:  # nothing kept: jax.jit's own cache, the message before a first call
             store.first_call(key)
             return jitted(*args, **kwargs)
-        exe, shardings = store.get(qualname, key, lambda: jitted.lower(**arguments))
-        # jax.jit moves an argument to where its program wants it; a compiled executable does not
-        return exe(**jax.device_put(dynamic, shardings))
+        leaves = jax.tree_util.tree_leaves(dynamic)
+        prog = store.get(qualname, key, lambda: _export(fun, statics, dynamic))
+        return prog(leaves)
 
     call.jitted = jitted
     call.lower = jitted.lower
     return call
+
+
+class _Program:
+    """A stored program: its ``jax.export.Exported`` (flat arrays in and out) and output tree."""
+
+    def __init__(self, exported, out_tree):
+        self.out_tree = out_tree
+        self.call = jax.jit(exported.call)  # compiled on first use (JAX's persistent cache)
+
+    def __call__(self, leaves):
+        return jax.tree_util.tree_unflatten(self.out_tree, self.call(*leaves))
+
+
+def _export(fun, statics, dynamic):
+    """(``jax.export`` of ``fun`` on the flat leaves of ``dynamic``, statics baked in; its output tree)."""
+    leaves, in_tree = jax.tree_util.tree_flatten(dynamic)
+    out_tree = []
+
+    def flat(*xs):
+        out = fun(**jax.tree_util.tree_unflatten(in_tree, list(xs)), **dict(statics))
+        out_leaves, tree = jax.tree_util.tree_flatten(out)
+        out_tree.append(tree)
+        return out_leaves
+
+    exported = jax.export.export(jax.jit(flat))(*leaves)
+    return exported, out_tree[0]
 
 
 def _top_level() -> bool:

@@ -119,3 +119,33 @@ def test_configure_in_a_fresh_process_sets_devices_cache_and_tells(tmp_path):
         assert o.stdout.split() == ["3", str(int(ia.Status.REACHED))]
     assert "compiling" in out[0].stderr and "compiling" not in out[1].stderr  # the second read it back
     assert list((tmp_path / "cache").glob("*/programs/*.xprog"))
+
+
+def test_serve_answers_each_line_and_goes_on_after_bad_ones(tmp_path):
+    cfg = tmp_path / "cup.toml"
+    cfg.write_text(CUP)
+    lines = [
+        json.dumps({"id": "a", "config": str(cfg), "margin": 0.2}),
+        "not json",
+        json.dumps({"id": 2, "env": {"start": [0, 5], "goal": [10, 5], "obstacles": [[5, 5, 0.5]]}}),
+        json.dumps({"id": 3, "env": {"start": [5, 5], "goal": [10, 5], "obstacles": [[5, 5, 0.5]]}}),
+        json.dumps({"id": 4, "config": str(cfg), "bogus": 1}),
+        "",
+        json.dumps(
+            {"id": 5, "env": {"start": [0, 5], "goal": [10, 5], "obstacles": [[5, 5.3, 0.5]]}, "planner": "paper"}
+        ),
+    ]
+    env = {**os.environ, "IAPF_NO_CACHE": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "iapf_jax.cli", "serve"], input="\n".join(lines) + "\n", text=True,
+        capture_output=True, env=env, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = [json.loads(x) for x in proc.stdout.splitlines()]
+    assert [o["id"] for o in out] == ["a", None, 2, 3, 4, 5]
+    a, bad, two, inside, bogus, paper = out
+    assert a["status"] == "reached" and a["min_clearance"] > 0.2 and a["seconds"] > 0
+    assert np.asarray(a["path"])[0].tolist() == [0.0, 5.0] and a["length"] >= 10.0
+    assert "not JSON" in bad["error"] and "inside obstacle" in inside["error"] and "bogus" in bogus["error"]
+    assert two["status"] == "reached" and two["min_clearance"] > 0.1  # the default margin
+    assert paper["status"] == "reached" and len(paper["path"]) == paper["steps"] + 1

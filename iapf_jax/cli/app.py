@@ -9,10 +9,10 @@ import sys
 from ..cache import cache_disabled, enable_compilation_cache
 from ..process import configure
 from ..programs import enable_program_store, program_store, use_program_store
-from . import plot, reproduce, run, suite, sweep, tune
+from . import plot, reproduce, run, serve, suite, sweep, tune
 from .common import USER_ERRORS, Parser
 
-VERBS = (run, reproduce, sweep, plot, tune, suite)
+VERBS = (run, reproduce, sweep, plot, tune, suite, serve)
 
 
 def build_parser() -> argparse.ArgumentParser:

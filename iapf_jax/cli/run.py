@@ -198,15 +198,21 @@ def _run_paper(args, problems):
     return rows, paths
 
 
-def _run_best(args, problems):
-    dtype = dtype_of(args.precision)
+def plan_best(problems, precision: str, margin: float | None = None):
+    """``plan_portfolio`` of the configs ``problems`` (each its own world, tol and start; the longest step
+    limit of them): (PortfolioResult, gains, mirror flags) -- what ``--planner best`` and ``iapf serve`` run."""
+    dtype = dtype_of(precision)
     env = stack_envs([p.env for p in problems])
-    starts = jnp.stack([jnp.asarray(p.start, dtype) for p in problems])
-    tol = jnp.stack([jnp.asarray(p.params.tol, dtype) for p in problems])
+    starts = np.stack([np.asarray(p.start, dtype) for p in problems])
+    tol = np.stack([np.asarray(p.params.tol, dtype) for p in problems])
     opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=max(p.max_steps for p in problems))
     gains, mirror = default_gains(dtype), default_mirror()
-    margin = PORTFOLIO_MARGIN if args.margin is None else args.margin
-    res = plan_portfolio(starts, env, gains, opts, PortfolioOptions(margin=margin), tol=tol, mirror=mirror)
+    settings = PortfolioOptions(margin=PORTFOLIO_MARGIN if margin is None else margin)
+    return plan_portfolio(starts, env, gains, opts, settings, tol=tol, mirror=mirror), gains, mirror
+
+
+def _run_best(args, problems):
+    res, gains, mirror = plan_best(problems, args.precision, args.margin)
     rows, paths = [], []
     for i, (path, prob) in enumerate(zip(args.configs, problems)):
         poly = res.path(i)
