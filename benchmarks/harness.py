@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from iapf_jax.process import configure  # noqa: E402  (no JAX import: the flags go first)
+from iapf_jax.process import configure  # noqa: E402  (before any JAX computation: the flags go first)
 
 configure("paper", None)  # one host device per core (unless set), before JAX starts
 _FLAG = "--xla_force_host_platform_device_count"
@@ -44,6 +44,13 @@ from machine import cpu_model  # noqa: E402,F401  (re-exported: the studies impo
 HERE = Path(__file__).resolve().parent
 CONFIGS = config_dir("paper")
 HOST_DEVICES_FLAG = _FLAG
+
+
+def progress(iterable, total: int | None = None, desc: str | None = None, unit: str = "it"):
+    """``iterable`` with a tqdm bar on stderr when stderr is a terminal (none in pipes and logs)."""
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, disable=not sys.stderr.isatty())
 
 
 def log(*a):

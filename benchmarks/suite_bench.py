@@ -259,7 +259,7 @@ def env_of(world, n: int = 64):
 
 def run_ompl(worlds, planner: str, budget_s: float) -> Outcome:
     reached, clear, length, paths, seconds = [], [], [], [], 0.0
-    for w in worlds:
+    for w in harness.progress(worlds, desc=planner, unit="world"):
         r = ompl_peer.plan(w.start, w.goal, w.obstacles, w.robot_radius, planner, budget_s, TOL)
         seconds += r.seconds
         ok = r.solved and len(r.path) > 0 and np.hypot(*(r.path[-1] - w.goal)) < TOL

@@ -107,13 +107,14 @@ def measure_point(env_name, dtype, batch, steps, impls, repeats, budget_s, round
 def study(mode: str, impls) -> list[dict]:
     plan_, repeats, budget, rounds, steps_of = SIZES[mode]
     rows = []
-    for (env_name, dtype), batches in plan_.items():
-        skip: dict = {}
-        for b in batches:
-            steps = steps_of(b)
-            log(f"{env_name} {dtype} batch {b:,} max_steps {steps}")
-            point_impls = [i for i in impls if i != "iapf_jax_vectorized" or (env_name, dtype) == ("E6", "float32")]
-            rows += measure_point(env_name, dtype, b, steps, point_impls, repeats, budget, rounds, skip)
+    points = [(group, b) for group, batches in plan_.items() for b in batches]
+    skips: dict = {}
+    for (env_name, dtype), b in harness.progress(points, desc="throughput", unit="point"):
+        skip = skips.setdefault((env_name, dtype), {})  # per group, as before
+        steps = steps_of(b)
+        log(f"{env_name} {dtype} batch {b:,} max_steps {steps}")
+        point_impls = [i for i in impls if i != "iapf_jax_vectorized" or (env_name, dtype) == ("E6", "float32")]
+        rows += measure_point(env_name, dtype, b, steps, point_impls, repeats, budget, rounds, skip)
     return rows
 
 

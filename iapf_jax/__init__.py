@@ -58,7 +58,7 @@ _EXPORTS = {
     "ConfigError": ".io.config",
     "load_config": ".io.config",
     "load_paper_problems": ".io.config",
-    "enable_compilation_cache": ".cache",
+    "enable_compilation_cache": ".programs",
     "configure": ".process",
 }
 
@@ -126,7 +126,6 @@ if TYPE_CHECKING:
     from . import types as types
     from . import worlds as worlds
     from .batch import plan_batch as plan_batch
-    from .cache import enable_compilation_cache as enable_compilation_cache
     from .io.config import ConfigError as ConfigError
     from .io.config import load_config as load_config
     from .io.config import load_paper_problems as load_paper_problems
@@ -144,6 +143,7 @@ if TYPE_CHECKING:
     from .potentials import potential as potential
     from .potentials import register_method as register_method
     from .process import configure as configure
+    from .programs import enable_compilation_cache as enable_compilation_cache
     from .shortest import shortest_path as shortest_path
     from .sweep import Grid as Grid
     from .sweep import Random as Random

@@ -35,7 +35,7 @@ import jax
 
 from . import process
 from ._version import __version__
-from .cache import enable_compilation_cache
+from .programs import enable_compilation_cache
 
 __all__ = [
     "CallFailed",

@@ -47,8 +47,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
-def run_all(problems: list[Problem]) -> list[dict[str, Result]]:
+def run_all(problems: list[Problem], on_done=None) -> list[dict[str, Result]]:
     """Runs every planner of :data:`VARIANTS` on each problem, recording paths and forces.
+
+    ``on_done()`` (optional) is called after each run (a progress bar's step).
 
     Returns:
       a list (per problem) of dicts label -> Result (host arrays).
@@ -59,6 +61,8 @@ def run_all(problems: list[Problem]) -> list[dict[str, Result]]:
         for label, kw in VARIANTS.items():
             opts = Options(max_steps=prob.max_steps, record=True, **kw)
             runs[label] = jax.device_get(plan(prob.start, prob.params, prob.env, opts))
+            if on_done is not None:
+                on_done()
         out.append(runs)
     return out
 

@@ -33,6 +33,9 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
+
+from .programs import enable_compilation_cache, enable_program_store, program_store
 
 __all__ = [
     "PROFILES",
@@ -142,7 +145,7 @@ def configure(
     - ``devices``: ``"all"`` one CPU host device per core (what ``plan_batch`` splits batches over), an
       int that many; None: the profile's (``host_devices`` is the same setting, kept for old callers).
     - ``cache``: True keeps compiled programs on disk (``$IAPF_CACHE_DIR``, else ``~/.cache/iapf-jax``:
-      :func:`~iapf_jax.cache.enable_compilation_cache`, with the program store, so that a fresh kernel
+      :func:`~iapf_jax.programs.enable_compilation_cache`, with the program store, so that a fresh kernel
       neither traces nor compiles what ran before); a path: that folder; None or False: as it is.
     - ``verbose``: one line on stderr before the first compile of a program (as the ``iapf`` command
       prints), so that a long first call does not look like a hang.
@@ -168,20 +171,14 @@ def configure(
         )
     os.environ["XLA_FLAGS"] = flags
     if cache is not None and cache is not False:
-        from .cache import enable_compilation_cache
-
         enable_compilation_cache(None if cache is True else cache, on_compile=_tell if verbose else None)
     elif verbose:
-        from .programs import enable_program_store, program_store
-
         if program_store() is None:
             enable_program_store(None, on_compile=_tell)
     return flags
 
 
 def _tell(note: str, estimate_s: float | None) -> None:
-    import sys
-
     about = f", about {estimate_s:.0f} s" if estimate_s else ""
     print(f"iapf_jax: compiling {note} (once per machine and version{about}) ...", file=sys.stderr, flush=True)
 

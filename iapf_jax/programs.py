@@ -55,12 +55,15 @@ from pathlib import Path
 
 import jax
 import jaxlib
+import numpy as np
+from jax.sharding import PartitionSpec as P
 
 from ._version import __version__
-from .io.atomic import atomic_write_bytes
+from .cache import ENV_DIR, cache_disabled, enable_jax_cache
 
 __all__ = [
     "ProgramStore",
+    "enable_compilation_cache",
     "ProgramStoreWarning",
     "compile_note",
     "disable_program_store",
@@ -76,12 +79,12 @@ _TIMES = "compile-times.json"
 
 
 class ProgramStoreWarning(UserWarning):
-    """A program file that could not be read (it is removed and compiled again) or written."""
+    """A program file that could not be read (it is removed and traced again) or written."""
 
 
 @dataclasses.dataclass
 class ProgramStore:
-    """A folder of compiled programs and the ones this process has loaded.
+    """A folder of traced and lowered programs (``jax.export``) and the ones this process has loaded.
 
     Attributes:
       folder: where the program files live (one per key); None: none kept on disk (the compile message
@@ -89,8 +92,8 @@ class ProgramStore:
       on_compile: called as ``on_compile(note, estimate_s)`` before the first
         compile of this process (``note`` from :func:`compile_note`, ``estimate_s`` the seconds the same
         note's compiles took last time, or None); the ``iapf`` command prints it.
-      loaded, compiled: counts of this process (programs read from files, programs compiled).
-      compile_s: seconds spent tracing and compiling in this process.
+      loaded, compiled: counts of this process (programs read from files, programs traced here).
+      compile_s: seconds this process spent tracing, lowering and compiling the programs it traced.
     """
 
     folder: Path | None
@@ -121,6 +124,7 @@ class ProgramStore:
         if prog is not None:
             return prog
         path = self.path(name, key)
+        assert path is not None  # a store with a folder (first_call serves the other kind)
         prog = self._read(path, key)
         if prog is None:
             prog = self._export(path, key, export)
@@ -164,7 +168,7 @@ class ProgramStore:
         note = _NOTE.get()
         t = time.perf_counter()
         exported, out_tree = export()
-        prog = _Program(exported, out_tree)
+        prog = _Program(exported, out_tree, on_first=self._count(note))
         self.compiled += 1
         try:
             entry = dict(key=key, blob=bytes(exported.serialize()), out_tree=out_tree)
@@ -179,12 +183,23 @@ class ProgramStore:
             note[2][0] += seconds
         return prog
 
+    def _count(self, note):
+        """A callback adding a first call's seconds (its compile) to this store's and the note's."""
+
+        def add(seconds: float) -> None:
+            self.compile_s += seconds
+            if note is not None:
+                note[2][0] += seconds
+
+        return add
+
     def clear_memory(self) -> None:
         """Forgets the programs loaded in this process (the files stay): the next call reads its file."""
         self._memory.clear()
 
 
 _STORE: list[ProgramStore | None] = [None]  # the process's store (a setting, like jax.config's cache dir)
+_ENV_READ = [False]  # whether $IAPF_CACHE_DIR was looked at (at the first call, unless a store was set first)
 _NOTE: contextvars.ContextVar = contextvars.ContextVar("iapf_compile_note", default=None)
 
 
@@ -199,17 +214,33 @@ def enable_program_store(folder, on_compile=None) -> ProgramStore:
         folder.mkdir(parents=True, exist_ok=True)
     store = ProgramStore(folder, on_compile=on_compile)
     _STORE[0] = store
+    _ENV_READ[0] = True
     return store
+
+
+def enable_compilation_cache(path=None, programs: bool = True, on_compile=None) -> Path:
+    """Keeps every compiled program in ``path`` (default: ``$IAPF_CACHE_DIR``, else ``~/.cache/iapf-jax``;
+    :func:`iapf_jax.cache.enable_jax_cache`), and with ``programs`` the planner's programs traced and
+    lowered in its ``programs`` subfolder (the program store, ``on_compile`` as :func:`enable_program_store`'s):
+    a fresh process then neither traces nor compiles them. Call it before the first compilation; returns
+    the version folder used.
+    """
+    folder = enable_jax_cache(path)
+    if programs:
+        enable_program_store(folder / "programs", on_compile=on_compile)
+    return folder
 
 
 def disable_program_store() -> None:
     """Back to plain ``jax.jit`` for every :func:`stored_jit` function."""
     _STORE[0] = None
+    _ENV_READ[0] = True
 
 
 def use_program_store(store: ProgramStore | None) -> None:
     """Makes ``store`` (one :func:`enable_program_store` returned, or None) the process's store again."""
     _STORE[0] = store
+    _ENV_READ[0] = True
 
 
 def program_store() -> ProgramStore | None:
@@ -252,6 +283,8 @@ def stored_jit(fun=None, *, static_argnames=None, static_argnums=None):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
+        if not _ENV_READ[0]:
+            _from_environment()
         store = _STORE[0]
         if store is None or not _top_level():
             return jitted(*args, **kwargs)
@@ -276,14 +309,40 @@ def stored_jit(fun=None, *, static_argnames=None, static_argnums=None):
 
 
 class _Program:
-    """A stored program: its ``jax.export.Exported`` (flat arrays in and out) and output tree."""
+    """A stored program: its ``jax.export.Exported`` (flat arrays in and out) and output tree.
 
-    def __init__(self, exported, out_tree):
+    ``on_first(seconds)`` (a program traced in this process) is told how long its first call took: its
+    XLA compile (the run itself is dispatched asynchronously).
+    """
+
+    def __init__(self, exported, out_tree, on_first=None):
         self.out_tree = out_tree
-        self.call = jax.jit(exported.call)  # compiled on first use (JAX's persistent cache)
+        if exported.nr_devices > 1:  # split over host devices (shard_map): the same devices, the same layout
+            from jax._src.sharding_impls import GSPMDSharding  # private: the export's HLO shardings as shardings
+
+            devices = tuple(jax.devices()[: exported.nr_devices])
+            rep = jax.sharding.NamedSharding(jax.sharding.Mesh(np.array(devices), ("devices",)), P())
+
+            def put(hlo):
+                return rep if hlo is None else GSPMDSharding(devices, hlo)
+
+            self.call = jax.jit(
+                exported.call,
+                in_shardings=tuple(put(h) for h in exported.in_shardings_hlo),
+                out_shardings=[put(h) for h in exported.out_shardings_hlo],  # flat: a list of leaves
+            )
+        else:
+            self.call = jax.jit(exported.call)  # compiled on first use (JAX's persistent cache)
+        self.on_first = on_first
 
     def __call__(self, leaves):
-        return jax.tree_util.tree_unflatten(self.out_tree, self.call(*leaves))
+        if self.on_first is None:
+            return jax.tree_util.tree_unflatten(self.out_tree, self.call(*leaves))
+        t = time.perf_counter()
+        out = self.call(*leaves)
+        self.on_first(time.perf_counter() - t)
+        self.on_first = None
+        return jax.tree_util.tree_unflatten(self.out_tree, out)
 
 
 def _export(fun, statics, dynamic):
@@ -361,7 +420,7 @@ def _key(store: ProgramStore, qualname: str, statics, dynamic) -> str | None:
         [
             store.context(),
             qualname,
-            f"x64={bool(jax.config.jax_enable_x64)}",
+            f"x64={bool(jax.config.jax_enable_x64)}",  # type: ignore[attr-defined]
             static_text,
             str(tree),
             ";".join(_leaf(x) for x in leaves),
@@ -410,6 +469,18 @@ def _process_context() -> str:
     )
 
 
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """``data`` to ``path`` via a temporary file beside it and a rename: whole or absent (the core layer's own
+    copy of ``io.atomic``'s, which it may not import)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def _pack(entry: dict) -> bytes:
     body = pickle.dumps(entry, protocol=pickle.HIGHEST_PROTOCOL)
     return _MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
@@ -454,15 +525,12 @@ def _remember(folder: Path, kind: str, seconds: float) -> None:
 
 def _from_environment() -> None:
     """``$IAPF_CACHE_DIR`` set (and ``$IAPF_NO_CACHE`` not): the library keeps its programs there, as the
-    ``iapf`` command does."""
-    if not os.environ.get("IAPF_CACHE_DIR") or os.environ.get("IAPF_NO_CACHE", "") not in ("", "0"):
+    ``iapf`` command does (looked at once, at the first call of a stored function, unless a store or the
+    command's own set-up came first)."""
+    _ENV_READ[0] = True
+    if not os.environ.get(ENV_DIR) or cache_disabled():
         return
-    from .cache import enable_compilation_cache
-
     try:
         enable_compilation_cache()
     except OSError as err:
-        warnings.warn(f"IAPF_CACHE_DIR: no compilation cache ({err.strerror or err})", ProgramStoreWarning, 2)
-
-
-_from_environment()
+        warnings.warn(f"{ENV_DIR}: no compilation cache ({err.strerror or err})", ProgramStoreWarning, 2)

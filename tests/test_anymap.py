@@ -262,9 +262,10 @@ def test_portfolio_keeps_the_shortest_collision_free_path(worlds):
         xi=jnp.array([0.21, 0.4]), eta=2.0, r=4.0, m=jnp.array([6.0, 1.0]), n_aux=3.0, n_adapt=1.0, c=0.01, tol=0.01
     )
     gains = ia.Params(*(jnp.asarray(x, jnp.float64) for x in gains))
-    res = plan_portfolio(starts, env, gains, settings=PortfolioOptions(top=2))
-    every = score_gains(starts, env, gains)  # every set's path, shortcut with all passes
-    first = score_gains(starts, env, gains, settings=PortfolioOptions(passes=1))
+    tight = 1e-3  # a margin that lets the further passes slide corners (at 0.1 none shortened a winner here)
+    res = plan_portfolio(starts, env, gains, settings=PortfolioOptions(top=2, margin=tight))
+    every = score_gains(starts, env, gains, settings=PortfolioOptions(margin=tight))  # all passes
+    first = score_gains(starts, env, gains, settings=PortfolioOptions(passes=1, margin=tight))
     assert every.shape == first.shape == (len(ws), 2)
     assert np.all(every <= first)
     reached = res.status == ia.Status.REACHED
@@ -343,12 +344,17 @@ def test_a_mirrored_set_is_the_reflection_of_the_set_in_the_reflected_world():
     env_r = ia.make_env(flip(goal), np.concatenate([flip(obs[:, :2]), obs[:, 2:]], 1), dtype=jnp.float64)
     gains = ia.Params(*(jnp.asarray([x], jnp.float64) for x in (0.4, 2.0, 4.0, 1.0, 3.0, 1.0, 0.02, 0.01)))
     st = jnp.asarray(start)
-    mirrored = plan_portfolio(st, env, gains, mirror=[True])
-    plain = plan_portfolio(st, env_r, gains, mirror=[False])
+    # margin 0: the margin's push-outs along disc normals are not reflections bit for bit
+    exact = PortfolioOptions(margin=0.0)
+    mirrored = plan_portfolio(st, env, gains, mirror=[True], settings=exact)
+    plain = plan_portfolio(st, env_r, gains, mirror=[False], settings=exact)
     assert mirrored.status[0] == plain.status[0] == ia.Status.REACHED
-    assert mirrored.n_points[0] == plain.n_points[0] and mirrored.length[0] == plain.length[0]
+    assert mirrored.n_points[0] == plain.n_points[0]
     np.testing.assert_array_equal(mirrored.points[0], flip(plain.points[0]))
-    assert mirrored.d_trav[0] == plain.d_trav[0]
+    # the points are reflections bit for bit; off the 1/64 grid, 2 y_start - y rounds, so a length summed
+    # from the reflected differences may differ from the plain one in the last bit
+    np.testing.assert_allclose(mirrored.length[0], plain.length[0], rtol=1e-14)
+    np.testing.assert_allclose(mirrored.d_trav[0], plain.d_trav[0], rtol=1e-14)
     with pytest.raises(ValueError, match="one flag per gain set"):
         plan_portfolio(st, env, gains, mirror=[True, False])
 

@@ -71,7 +71,7 @@ def cached_runs(paper_runs64, monkeypatch):
     problems, runs = paper_runs64
     runs = [dict(r) for r in runs]  # a test may replace a result without touching the session's
 
-    def run_all(given):
+    def run_all(given, on_done=None):
         assert [p.name for p in given] == [p.name for p in problems]
         return runs
 

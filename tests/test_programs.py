@@ -138,3 +138,30 @@ def test_the_small_call_layout_changes_no_result():
     )
     for env in (ENV, env5):
         _same(plan_portfolio(START, env), plan_portfolio(START, env, batch=PortfolioBatch(few=0)))
+
+
+def test_empty_entries_of_jax_cache_are_removed(tmp_path):
+    from iapf_jax.cache import remove_empty_entries
+
+    (tmp_path / "jit_f-abc-cache").write_bytes(b"")
+    (tmp_path / "jit_g-def-cache").write_bytes(b"x")
+    (tmp_path / "other").write_bytes(b"")
+    assert remove_empty_entries(tmp_path) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["jit_g-def-cache", "other"]
+
+
+def test_a_program_split_over_host_devices_is_stored_and_read_back(store):
+    """A sweep chunk large enough to be split over the 2 host devices (shard_map): the same bits, stored and read."""
+    assert len(jax.devices()) == 2
+    prob = ia.load_paper_problems(dtype=jnp.float64)[0]
+    spec = ia.SweepSpec(axes=(ia.Grid("xi", tuple(np.linspace(0.1, 0.4, 600))),))
+    programs.use_program_store(None)
+    want = ia.run_sweep(prob, spec)
+    programs.use_program_store(store)
+    got = ia.run_sweep(prob, spec)
+    store.clear_memory()
+    again = ia.run_sweep(prob, spec)
+    assert store.compiled >= 1 and store.loaded == store.compiled
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+        np.testing.assert_array_equal(again[k], want[k], err_msg=k)

@@ -374,6 +374,7 @@ def test_sigint_ends_the_command_with_one_line_and_130(tmp_path, delay):
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
+    err = "".join(ln for ln in err.splitlines(True) if not ln.startswith("iapf: compiling "))  # the compile note
     assert proc.returncode == 130 and err == "iapf: interrupted\n", (proc.returncode, err)
     assert not out.exists()
 
@@ -405,6 +406,7 @@ def test_a_closed_stdout_ends_quietly_with_0(tmp_path):
     proc.stdout.close()  # `| head` that has read enough
     with proc.stderr:
         err = proc.stderr.read().decode()
+    err = "".join(ln for ln in err.splitlines(True) if not ln.startswith("iapf: compiling "))  # the compile note
     assert proc.wait(timeout=120) == 0 and err == "", err
 
 

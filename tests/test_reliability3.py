@@ -324,3 +324,31 @@ def test_a_scheduler_address_that_is_not_dask_fails_fast_with_one_line(tmp_path,
     server.close()
     for c in held:
         c.close()
+
+
+@pytest.mark.parametrize("state", ["parts whole", "parts whole, old aside", "renamed, old left", "old aside only"])
+def test_a_dataset_sweep_killed_in_its_last_renames_is_finished_by_the_next_command(tmp_path, capsys, state):
+    """Each state a kill inside the dataset's final renames can leave (store._become_dataset): the next
+    command finishes or restores it, never advising to delete everything, never hiding the old dataset."""
+    import shutil
+
+    from iapf_jax.io.tables import read_table
+
+    out = tmp_path / "ds"
+    assert main(_sweep(out, "--format", "dataset")) == 0
+    want = read_table(out)[0]
+    parts, old = tmp_path / "ds.parts", tmp_path / ".ds.old-999999999"  # a pid no process has
+    if state.startswith("parts whole"):  # killed after step 1: the parts folder is the whole dataset
+        shutil.copytree(out, parts)
+        if state == "parts whole, old aside":  # ... and after step 2: the older dataset moved aside
+            os.rename(out, old)
+    elif state == "renamed, old left":  # killed after step 3: the older one not yet removed
+        shutil.copytree(out, old)
+    else:  # the older dataset moved aside, the new parts not whole: it comes back
+        os.rename(out, old)
+    capsys.readouterr()
+    assert main(_sweep(out, "--format", "dataset", "--resume")) == 0
+    err = capsys.readouterr().err
+    assert ("finished" in err or "restored" in err) if state != "renamed, old left" else "delete" not in err
+    assert not parts.exists() and not old.exists()
+    assert read_table(out)[0].equals(want)

@@ -6,9 +6,9 @@ import argparse
 import os
 import sys
 
-from ..cache import cache_disabled, enable_compilation_cache
+from ..cache import cache_disabled
 from ..process import configure
-from ..programs import enable_program_store, program_store, use_program_store
+from ..programs import enable_compilation_cache, enable_program_store, program_store, use_program_store
 from . import plot, reproduce, run, serve, suite, sweep, tune
 from .common import USER_ERRORS, Parser
 

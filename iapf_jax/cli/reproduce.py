@@ -12,11 +12,12 @@ from ..io.atomic import atomic_write_bytes
 from ..io.config import load_paper_problems
 from ..programs import compile_note
 from .common import add_cache, add_json, add_precision, check_output_path, dtype_of, dumps, parent, set_precision
+from .progress import add_progress, bar, wanted
 
 
 def add_parser(sub) -> None:
     """Registers ``reproduce`` on the ``iapf`` subparsers ``sub``."""
-    parents = [parent(add_cache, add_precision, lambda p: add_json(p, "print the table as JSON lines"))]
+    parents = [parent(add_cache, add_precision, lambda p: add_json(p, "print the table as JSON lines"), add_progress)]
     p = sub.add_parser("reproduce", help="reproduce the paper's Table III and figures", parents=parents)
     p.add_argument("--out", default="out/reproduce", metavar="DIR", help="where the figures go (default: %(default)s)")
     p.add_argument(
@@ -37,7 +38,8 @@ def main(args) -> int:
     problems = load_paper_problems(args.configs, dtype_of(args.precision))
     print(f"planning E1-E6 ({args.precision}): I-APF, T-APF, I-APF without v ...", file=sys.stderr)
     with compile_note("the paper's planners for E1-E6", f"reproduce/{args.precision}"):
-        runs = paper.run_all(problems)
+        with bar(len(problems) * len(paper.VARIANTS), wanted(args), "run") as pb:
+            runs = paper.run_all(problems, on_done=pb.update)
     rows = paper.table_rows(problems, runs)
     md = paper.markdown_table(rows)
     if args.json:

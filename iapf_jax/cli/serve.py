@@ -132,7 +132,7 @@ def _answer(prob, planner: str, margin: float, n: int, args) -> dict:
         env = pad_env(prob.env, n)  # one compile per bucket (padding changes no result)
         res = plan_path(prob.start, prob.params, env, Options(max_steps=prob.max_steps))
         status, steps = int(res.status), int(res.steps)
-        path = np.asarray(res.trajectory[: steps + 1], np.float64)
+        path = np.asarray(res.trajectory, np.float64)[: steps + 1]
         length = float(np.hypot(*np.diff(path, axis=0).T).sum())
         clear = float(host_clearance(path[None], [len(path)], prob.env)[0])
     found = status == Status.REACHED and len(path) > 0

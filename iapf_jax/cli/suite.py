@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import sys
-import time
 
 from ..io.suite import write_suite
 from ..shortest import DEFAULT_SIDES, MAX_SIDES, GeometryUnavailable, require_geometry
 from ..worlds import FAMILIES, MAX_SEED, generate
 from .common import UsageError, add_cache, check_output_path, parent
+from .progress import add_progress, bar, wanted
 
 # At most this many worlds per family in one call (the folder holds one file per world).
 MAX_WORLDS = 10**6
@@ -40,7 +40,10 @@ def add_parser(sub) -> None:
     )
     g.add_argument("--no-shortest", action="store_true", help="skip the shortest paths (no geometry extra needed)")
     g.add_argument("--format", choices=["parquet", "csv"], default="parquet", help="index table format")
-    g.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_progress(g)
+    g.add_argument(
+        "--quiet", dest="progress", action="store_false", default=None, help="no progress bar (as --no-progress)"
+    )
     g.set_defaults(func=main_generate)
     f = verbs.add_parser("families", help="list the families", parents=[parent(add_cache)])
     f.set_defaults(func=main_families)
@@ -80,18 +83,15 @@ def main_generate(args) -> int:
             raise UsageError(f"{err} (or pass --no-shortest)") from None
     total = len(families) * args.n
     worlds = generate(families, args.n, args.seed, args.robot_radius)
-    last = [time.monotonic()]
+    with bar(total, wanted(args), "world") as pb:
 
-    def progress(done: int, seconds: float) -> None:
-        if args.quiet or (done < total and time.monotonic() - last[0] < 2.0):
-            return
-        last[0] = time.monotonic()
-        print(f"iapf suite: {done:,}/{total:,} worlds ({seconds:.0f} s)", file=sys.stderr, flush=True)
+        def progress(done: int, seconds: float) -> None:
+            pb.update(done - pb.n)
 
-    try:
-        index = write_suite(worlds, args.out, not args.no_shortest, args.sides, args.format, progress)
-    except FileExistsError as err:
-        raise UsageError(f"--out {err}") from None
+        try:
+            index = write_suite(worlds, args.out, not args.no_shortest, args.sides, args.format, progress)
+        except FileExistsError as err:
+            raise UsageError(f"--out {err}") from None
     print(f"wrote {total:,} worlds ({', '.join(families)}) and {index}", file=sys.stderr)
     return 0
 

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,7 @@ from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset
 from ..programs import compile_note
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import UsageError, add_cache, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
+from .progress import add_progress, bar, wanted
 
 # A chunk is one compiled batch: beyond this many rows memory, not speed, grows.
 MAX_CHUNK = 2**20
@@ -68,7 +67,7 @@ def add_parser(sub) -> None:
         "no final rewrite of every row)",
     )
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep from PATH.parts/")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_progress(p)
     where = p.add_argument_group("on a Dask cluster (the cluster extra: " + DASK_HINT + ")")
     run_on = where.add_mutually_exclusive_group()
     run_on.add_argument(
@@ -81,37 +80,6 @@ def add_parser(sub) -> None:
         "--worker-threads", type=int, default=1, metavar="T", help="threads per --local-cluster worker (default 1)"
     )
     p.set_defaults(func=main)
-
-
-class Progress:
-    """A plain-text progress bar on a stream: runs done, runs/s, time left."""
-
-    def __init__(self, total: int, done: int, stream, enabled: bool):
-        self.total, self.first, self.stream, self.enabled = total, done, stream, enabled
-        self.t0 = self.last = time.perf_counter()
-        self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
-
-    def __call__(self, done: int, final: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not final and now - self.last < (0.2 if self.tty else 5.0):
-            return
-        self.last = now
-        rate = (done - self.first) / max(now - self.t0, 1e-9)
-        left = (self.total - done) / rate if rate > 0 else float("nan")
-        frac = done / self.total if self.total else 1.0
-        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        line = f"[{bar}] {100 * frac:5.1f}% {done}/{self.total} runs  {rate:,.0f} runs/s  left {_hms(left)}"
-        end = "\n" if final or not self.tty else ""
-        print(("\r" if self.tty else "") + line, end=end, file=self.stream, flush=True)
-
-
-def _hms(sec: float) -> str:
-    if not math.isfinite(sec):
-        return "?"
-    sec = round(sec)
-    return f"{sec // 3600}:{sec // 60 % 60:02d}:{sec % 60:02d}"
 
 
 def _spec(args) -> sw.SweepSpec:
@@ -218,6 +186,9 @@ def main(args) -> int:
         Options(method=args.method, aux=not args.no_aux, max_steps=args.max_steps or p.max_steps) for p in problems
     ]
     store = SweepStore(out, sweep_manifest(spec, args.configs, names, args.precision, chunk, options))
+    recovered = store.recover_dataset()
+    if recovered:
+        print(f"iapf sweep: {recovered}", file=sys.stderr)
     if args.resume and out.exists() and not store.parts.exists():
         return _already_done(out, store)
     if not on_cluster:
@@ -283,27 +254,25 @@ def _run(args, spec, problems, options, chunk, dtype, store: SweepStore, out: Pa
     done = store.runs_done(all_chunks)
     if done:
         print(f"resuming: {done} of {total} runs already done", file=sys.stderr)
-    bar = Progress(total, done, sys.stderr, not args.no_progress)
     costs = WorkerCosts()
     # Each chunk comes back as its part's Parquet bytes, made where it ran (on a cluster: on the
     # worker, as chunks finish), and is written as it comes: workers need no shared file system, the
     # parts keep one writer (its lock, its checks), and the driver's turn per chunk is one file write.
-    for ch, part in sw.iter_chunks(
-        problems,
-        spec,
-        options=options,
-        chunk=chunk,
-        dtype=np.dtype(dtype),
-        skip=store.has,
-        max_runs=args.max_runs,
-        executor=executor,
-        on_call=costs,
-        encode=store.encoder(),
-    ):
-        store.write_part(ch, part)
-        done += ch.hi - ch.lo
-        bar(done)
-    bar(done, final=True)
+    with bar(total, wanted(args), "run", initial=done) as pb:
+        for ch, part in sw.iter_chunks(
+            problems,
+            spec,
+            options=options,
+            chunk=chunk,
+            dtype=np.dtype(dtype),
+            skip=store.has,
+            max_runs=args.max_runs,
+            executor=executor,
+            on_call=costs,
+            encode=store.encoder(),
+        ):
+            store.write_part(ch, part)
+            pb.update(ch.hi - ch.lo)
     if executor is not None and costs.workers:
         print(costs.line(), file=sys.stderr)
     result = store.finish(all_chunks, fmt)

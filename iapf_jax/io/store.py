@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..sweep import METRICS, SUMMARY_IN_MEMORY, Chunk, Columns, summarize_pieces
-from .atomic import atomic_write_bytes, remove_stale_temporaries
+from .atomic import atomic_write_bytes, process_alive, remove_stale_temporaries
 from .tables import DATASET, DATASET_META, DATASET_PARTS, check_dataset, columns_to_table, status_codes, write_tables
 
 __all__ = [
@@ -239,6 +239,41 @@ class SweepStore:
             self.close()
             shutil.rmtree(self.parts)
         return summary
+
+    def recover_dataset(self) -> str | None:
+        """Finishes a dataset whose last renames a kill interrupted; returns a line saying what was done, or None.
+
+        :meth:`_become_dataset` (1) writes the part list and metadata into the parts folder and removes its
+        manifest and lock, (2) moves an older dataset at ``out`` aside (``.NAME.old-PID``), (3) renames the
+        parts folder to ``out``, (4) removes the older one. Killed after (1), the parts folder is a whole
+        dataset: it is renamed into place (an older one at ``out`` moved aside and removed, as (2)-(4) do).
+        A set-aside folder whose process is gone is removed where ``out`` is there, else renamed back.
+        """
+        done = (
+            self.parts.is_dir()
+            and (self.parts / DATASET_META).is_file()
+            and (self.parts / DATASET_PARTS).is_file()
+            and not (self.parts / "manifest.json").exists()
+        )
+        olds = []
+        for old in sorted(self.out.parent.glob(f".{self.out.name}.old-*")):
+            pid = old.name.rpartition(".old-")[2]
+            if pid.isdigit() and (int(pid) == os.getpid() or not process_alive(int(pid))):
+                olds.append(old)
+        said = None
+        if done:
+            if self.out.exists():  # killed before (2)
+                aside = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+                os.rename(self.out, aside)
+                olds.append(aside)
+            os.rename(self.parts, self.out)
+            said = f"finished {self.out}: a killed sweep had left it whole in {self.parts}"
+        elif olds and not self.out.exists():  # killed between (2) and (3), the parts folder not whole
+            os.rename(olds.pop(), self.out)
+            said = f"restored {self.out}, which a killed sweep had moved aside"
+        for old in olds:
+            shutil.rmtree(old, ignore_errors=True)
+        return said
 
     def _become_dataset(self, chunks: Sequence[Chunk]) -> None:
         """The parts folder, renamed to ``out``: a folder of Parquet parts in run order, its manifest and its
