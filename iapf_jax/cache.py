@@ -7,6 +7,9 @@ jaxlib and iapf-jax version, so an upgrade never reads a stale one.
 
 from __future__ import annotations
 
+import atexit
+import hashlib
+import json
 import os
 from pathlib import Path
 
@@ -19,6 +22,7 @@ __all__ = [
     "ENV_DIR",
     "ENV_OFF",
     "cache_disabled",
+    "check_entries",
     "default_cache_dir",
     "enable_jax_cache",
     "remove_empty_entries",
@@ -26,6 +30,7 @@ __all__ = [
 
 ENV_DIR = "IAPF_CACHE_DIR"  # where the cache lives (overrides the default)
 ENV_OFF = "IAPF_NO_CACHE"  # set (to anything but "" or "0") to switch the cache off
+_RECORD_AT_EXIT: set[str] = set()  # cache folders whose new entries are recorded when the process ends
 
 
 def default_cache_dir() -> Path:
@@ -41,13 +46,74 @@ def cache_disabled() -> bool:
     return os.environ.get(ENV_OFF, "") not in ("", "0")
 
 
-def remove_empty_entries(folder) -> int:
-    """Removes the 0-byte entries of JAX's cache in ``folder`` (what a full disk leaves); returns how many.
+DIGESTS = "iapf-digests.json"  # beside JAX's entries: {entry: [size, mtime_ns, sha256]}
 
-    JAX reads such an entry, warns, compiles, and leaves it, so every later process would warn and compile
-    again. Only sizes are read (a stat per entry). A non-empty damaged entry is not found here (that needs
-    decompressing every entry): JAX warns and compiles it each time; delete the folder to mend it.
+
+def _sha256(path: str) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def check_entries(folder, record_only: bool = False) -> int:
+    """Checks JAX's cache entries in ``folder`` against the digests recorded when they were first seen, and
+    removes the damaged ones; returns how many were removed.
+
+    JAX reads its entries unchecked: a 0-byte entry (a full disk) makes every later process warn and compile
+    again, and a changed byte inside a valid compressed stream can abort the process (``LLVM ERROR``). So
+    each entry's SHA-256 is recorded in ``iapf-digests.json`` the first time it is seen (by the process that
+    wrote it, at exit, or by the next one), with its size and modification time; an entry whose size or time
+    changed since is hashed again and removed if its digest no longer matches (JAX then compiles it again
+    and this records the new one). 0-byte entries are removed at once. ``record_only`` records new entries
+    and removes nothing (what a process does at exit for the entries it wrote).
     """
+    folder = Path(folder)
+    path = folder / DIGESTS
+    try:
+        known = json.loads(path.read_text())
+        if not isinstance(known, dict):
+            known = {}
+    except (OSError, ValueError):
+        known = {}
+    try:
+        entries = [e for e in os.scandir(folder) if e.name.endswith("-cache") and e.is_file()]
+    except OSError:
+        return 0
+    removed, seen, changed = 0, {}, False
+    for e in entries:
+        try:
+            st = e.stat()
+            if st.st_size == 0:
+                if not record_only:
+                    os.unlink(e.path)
+                    removed += 1
+                continue
+            old = known.get(e.name)
+            if isinstance(old, list) and len(old) == 3 and old[:2] == [st.st_size, st.st_mtime_ns]:
+                seen[e.name] = old
+                continue
+            digest = _sha256(e.path)
+            if isinstance(old, list) and len(old) == 3 and old[2] != digest and not record_only:
+                os.unlink(e.path)  # changed since it was written: JAX would run it as it is
+                removed += 1
+                changed = True
+                continue
+            seen[e.name] = [st.st_size, st.st_mtime_ns, digest]
+            changed = True
+        except OSError:
+            pass
+    if changed or len(seen) != len(known):
+        try:
+            atomic_write_text(path, json.dumps(seen))
+        except OSError:  # a read-only or full cache: nothing recorded, nothing lost
+            pass
+    return removed
+
+
+def remove_empty_entries(folder) -> int:
+    """Removes the 0-byte entries of JAX's cache in ``folder`` (what a full disk leaves); returns how many."""
     removed = 0
     try:
         entries = list(os.scandir(folder))
@@ -63,6 +129,17 @@ def remove_empty_entries(folder) -> int:
     return removed
 
 
+def atomic_write_text(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` through a temporary file and a rename (never a half-written file)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
 def enable_jax_cache(path=None) -> Path:
     """Switches JAX's persistent compilation cache on in ``path`` (default :func:`default_cache_dir`), in its
     folder for this JAX, jaxlib and iapf-jax version; returns that folder.
@@ -74,7 +151,10 @@ def enable_jax_cache(path=None) -> Path:
     root = Path(path).expanduser() if path is not None else default_cache_dir()
     folder = root / f"jax-{jax.__version__}-jaxlib-{jaxlib.__version__}-iapf-{__version__}"
     folder.mkdir(parents=True, exist_ok=True)
-    remove_empty_entries(folder)
+    check_entries(folder)
+    if str(folder) not in _RECORD_AT_EXIT:  # the entries this process writes get their digests at its exit
+        _RECORD_AT_EXIT.add(str(folder))
+        atexit.register(check_entries, folder, True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

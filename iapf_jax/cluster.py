@@ -380,6 +380,7 @@ def local_client(n_workers: int, threads: int = 1, **cluster_kwargs) -> Iterator
     """
     distributed = require_dask()
     with (
+        _quiet_resource_tracker(),
         distributed.LocalCluster(
             n_workers=n_workers,
             threads_per_worker=threads,
@@ -391,6 +392,26 @@ def local_client(n_workers: int, threads: int = 1, **cluster_kwargs) -> Iterator
         distributed.Client(cluster, set_as_default=False) as client,
     ):
         yield client
+
+
+# The warning multiprocessing's resource tracker prints when a Ctrl-C of the whole process group ends the
+# workers before they release their semaphores: the tracker releases them itself (what it says).
+_TRACKER_WARNING = "ignore:resource_tracker:UserWarning"
+
+
+@contextlib.contextmanager
+def _quiet_resource_tracker() -> Iterator[None]:
+    """``PYTHONWARNINGS`` without the resource tracker's leaked-semaphore warning while a local cluster
+    starts (the tracker, a process of its own started then, reads it), as it was afterwards."""
+    before = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [before, _TRACKER_WARNING]))
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PYTHONWARNINGS", None)
+        else:
+            os.environ["PYTHONWARNINGS"] = before
 
 
 SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")

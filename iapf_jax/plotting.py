@@ -49,6 +49,15 @@ _STYLES = {
 }
 
 
+def _fixed_layout(fig: Figure, bottom: float = 0.0) -> None:
+    """Margins for a :func:`_grid` figure in inches (tight_layout draws the figure twice: a second of a
+    fresh process's ``iapf reproduce``)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(
+        left=0.6 / w, right=1 - 0.15 / w, bottom=bottom + 0.5 / h, top=1 - 0.35 / h, wspace=0.3, hspace=0.38
+    )
+
+
 def _grid(n: int, width: float = 4.6, height: float = 3.9):
     cols = min(n, 3)
     rows = math.ceil(n / cols)
@@ -125,7 +134,7 @@ def paths_figure(problems, paths_per_problem, titles=None) -> Figure:
         plot_paths(ax, prob, paths, titles[i] if titles else None)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    _fixed_layout(fig, bottom=0.05)
     return fig
 
 
@@ -153,7 +162,7 @@ def forces_figure(problems, forces, steps, titles=None) -> Figure:
     for i, (ax, prob, f, k) in enumerate(zip(axes, problems, forces, steps)):
         plot_forces(ax, f, k, titles[i] if titles else prob.name.upper())
     axes[0].legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    _fixed_layout(fig)
     return fig
 
 
@@ -174,7 +183,7 @@ def surfaces_figure(surfaces, titles, clip=None) -> Figure:
         ax.set_xlabel("x")
         ax.set_ylabel("y")
         ax.set_zlabel("U")
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.0, right=0.97, bottom=0.03, top=0.95, wspace=0.05, hspace=0.12)
     return fig
 
 

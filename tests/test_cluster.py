@@ -251,3 +251,21 @@ def test_a_worker_of_another_version_refuses_the_call(client):
         list(cluster.submit_all(client, calls, cluster.WorkerConfig(version="0.0.0")))
     (out,) = list(cluster.submit_all(client, calls, cluster.WorkerConfig()))
     assert out[1] == 7
+
+
+def test_ctrl_c_of_a_local_cluster_sweep_is_one_line_and_130(tmp_path, cache_dir):
+    """Ctrl-C reaches the whole foreground group (driver, nanny, workers): one line, exit 130, parts kept."""
+    out = tmp_path / "c.parquet"
+    env = {**os.environ, "IAPF_CACHE_DIR": str(cache_dir)}
+    env.pop("IAPF_NO_CACHE", None)
+    argv = [sys.executable, "-m", "iapf_jax.cli", *_cli(out, "--local-cluster", "2")]
+    proc = subprocess.Popen(argv, env=env, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    parts = Path(str(out) + ".parts")
+    deadline = time.monotonic() + 120
+    while not list(parts.glob("chunk-*.parquet")) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    _, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.splitlines() if not ln.startswith(("iapf: compiling ", "workers: "))]
+    assert proc.returncode == 130 and lines == ["iapf: interrupted"], (proc.returncode, err)
+    assert list(parts.glob("chunk-*.parquet")) and not out.exists()

@@ -4,6 +4,7 @@ keys that cannot be stable are never stored, and the small-call layout of the po
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +13,7 @@ import pytest
 
 import iapf_jax as ia
 from iapf_jax import programs
+from iapf_jax.io.config import config_dir
 from iapf_jax.portfolio import PortfolioBatch, plan_portfolio
 
 ENV = ia.make_env([10.0, 5.0], [[3.0, 4.6, 0.5], [5.5, 5.3, 0.6], [7.5, 4.2, 0.4]])
@@ -132,12 +134,21 @@ def test_compile_times_give_the_next_estimate(tmp_path):
 
 
 def test_the_small_call_layout_changes_no_result():
-    """Few worlds: obstacles padded to their bucket, one chunk per stage; the same bits as without."""
+    """Few worlds: obstacles padded to their bucket, one chunk per stage; the same bits as without (in one
+    obstacle loop). Its own loop (few_loop, vectorized) sums in another order: the same paths to rounding."""
     env5 = ia.make_env(
         [10.0, 5.0], [[2.5, 4.8, 0.4], [4.0, 5.6, 0.5], [5.5, 4.4, 0.5], [7.0, 5.2, 0.4], [8.5, 4.6, 0.3]]
     )
+    unrolled = PortfolioBatch(few_loop="unrolled")
     for env in (ENV, env5):
-        _same(plan_portfolio(START, env), plan_portfolio(START, env, batch=PortfolioBatch(few=0)))
+        plain = plan_portfolio(START, env, batch=PortfolioBatch(few=0))
+        _same(plan_portfolio(START, env, batch=unrolled), plain)
+        few = plan_portfolio(START, env)
+        np.testing.assert_array_equal(few.status, plain.status)
+        np.testing.assert_array_equal(few.winner, plain.winner)
+        np.testing.assert_allclose(few.length, plain.length, rtol=1e-9)
+    with pytest.raises(ValueError, match="few_loop"):
+        PortfolioBatch(few_loop="fast")
 
 
 def test_empty_entries_of_jax_cache_are_removed(tmp_path):
@@ -165,3 +176,46 @@ def test_a_program_split_over_host_devices_is_stored_and_read_back(store):
     for k in want:
         np.testing.assert_array_equal(got[k], want[k], err_msg=k)
         np.testing.assert_array_equal(again[k], want[k], err_msg=k)
+
+
+def test_jax_cache_entries_changed_since_written_are_removed(tmp_path):
+    from iapf_jax.cache import DIGESTS, check_entries
+
+    entry = tmp_path / "jit_f-abc-cache"
+    entry.write_bytes(b"native code")
+    assert check_entries(tmp_path) == 0 and entry.exists() and DIGESTS in {p.name for p in tmp_path.iterdir()}
+    assert check_entries(tmp_path) == 0 and entry.exists()  # unchanged: kept (size and time match, no hash)
+    entry.write_bytes(b"native cod3")  # one byte changed (its time changes with it)
+    assert check_entries(tmp_path) == 1 and not entry.exists()
+    (tmp_path / DIGESTS).write_text("{not json")  # a damaged record is started afresh, nothing removed
+    entry.write_bytes(b"other code")
+    assert check_entries(tmp_path) == 0 and entry.exists()
+
+
+def test_a_damaged_jax_cache_entry_in_a_valid_stream_is_compiled_again(tmp_path):
+    """A byte changed inside the machine code of an entry's zlib stream (it decompresses and parses fine, so
+    JAX would load it and run it: an LLVM ERROR abort, or wrong code): the next process removes the entry
+    and compiles it again."""
+    import subprocess
+    import sys
+    import zlib
+
+    env = {**os.environ, "IAPF_CACHE_DIR": str(tmp_path), "XLA_FLAGS": ""}
+    env.pop("IAPF_NO_CACHE", None)
+    argv = [sys.executable, "-m", "iapf_jax.cli", "run", str(config_dir() / "e1.toml"), "--json"]
+    first = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    damaged = {}
+    for p in tmp_path.rglob("*-cache"):
+        raw = bytearray(zlib.decompress(p.read_bytes()))
+        at = raw.find(b"\x7fELF")
+        if at < 0:
+            continue
+        raw[at + 200] ^= 0xFF  # inside the object code, the protobuf around it intact
+        damaged[p] = zlib.compress(bytes(raw))
+        p.write_bytes(damaged[p])
+    assert damaged
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout == first.stdout
+    assert all(not p.exists() or p.read_bytes() != bad for p, bad in damaged.items())  # none left to run

@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_reliability import _interrupted, _one_line, _sweep  # the first rounds' helpers (tests/ is on sys.path)
 
 import iapf_jax as ia
@@ -224,7 +226,8 @@ def test_best_without_a_path_reports_where_its_run_ended(tmp_path, capsys):
     assert row["status"] != "reached" and row["steps"] > 0
     assert row["final"] != [0.0, 5.0]  # not the start: the run moved
     opts = dataclasses.replace(ia.portfolio.PORTFOLIO_OPTIONS, max_steps=800)  # as the CLI runs the config
-    res = ia.plan_portfolio(jnp.asarray([0.0, 5.0]), ia.load_config(cfg, jnp.float64).env, options=opts, tol=[0.01])
+    env = ia.stack_envs([ia.load_config(cfg, jnp.float64).env])  # one world of a batch, as the CLI lays it out
+    res = ia.plan_portfolio(jnp.asarray([[0.0, 5.0]]), env, options=opts, tol=[0.01])
     assert res.final.shape == (1, 3, 2) and np.allclose(row["final"], res.final[0, 0])
 
 
@@ -352,3 +355,234 @@ def test_a_dataset_sweep_killed_in_its_last_renames_is_finished_by_the_next_comm
     assert ("finished" in err or "restored" in err) if state != "renamed, old left" else "delete" not in err
     assert not parts.exists() and not old.exists()
     assert read_table(out)[0].equals(want)
+
+
+def test_a_full_disk_during_suite_generation_names_the_suite_and_keeps_nothing(tmp_path, capsys, monkeypatch):
+    import errno
+    from pathlib import Path
+
+    real = Path.write_text
+    calls = []
+
+    def full(self, *a, **k):  # the second world's file finds the disk full; the OSError names no file, as write()'s
+        calls.append(self)
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Path, "write_text", full)
+    out = tmp_path / "suite"
+    argv = ["suite", "generate", "--family", "clutter_low", "--n", "3", "--seed", "0", "--out", str(out)]
+    err = _one_line(capsys, [*argv, "--no-shortest"])
+    assert "No space left on device" in err and str(out) in err and "nothing kept" in err
+    assert len(calls) == 2 and not out.exists() and list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- fuzz, third round: the new surfaces
+# Whatever the input or the damage: exit 0 with the right result, or one line (exit 2, or 1 where a run
+# failed); never a traceback, never a wrong result counted.
+
+_ARG = st.one_of(
+    st.integers(-3, 6).map(str),
+    st.sampled_from(["0", "1000001", str(2**63 - 1), str(2**63), str(-(2**63)), str(10**29), "1e3", "", "nan", "x"]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+)
+
+
+def _settings(examples: int):
+    return settings(max_examples=examples, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+def _ends_well(capsys, argv, codes=(0, 2)) -> tuple[int, str, str]:
+    capsys.readouterr()
+    code = main(argv)
+    out, err = capsys.readouterr()
+    assert code in codes and "Traceback" not in err, (code, err)
+    if code:
+        assert err.startswith("iapf: error: ") and err.count("\n") == 1, err
+    return code, out, err
+
+
+@_settings(30)
+@given(
+    n=_ARG,
+    seed=_ARG,
+    sides=st.one_of(st.none(), _ARG),
+    radius=st.one_of(st.none(), _ARG),
+    families=st.lists(
+        st.sampled_from(["clutter_low", "wall_gap", "cup", "all", "nope", "", "cup,wall_gap"]), min_size=1, max_size=2
+    ),
+)
+def test_fuzz_suite_generation(tmp_path_factory, capsys, n, seed, sides, radius, families):
+    from iapf_jax.io.suite import read_suite
+
+    folder = tmp_path_factory.mktemp("suite")
+    out = folder / "s"
+    argv = ["suite", "generate", "--n", n, "--seed", seed, "--out", str(out), "--no-shortest", "--no-progress"]
+    argv += [x for f in families for x in ("--family", f)]
+    argv += ["--sides", sides] * (sides is not None) + ["--robot-radius", radius] * (radius is not None)
+    code, _, _ = _ends_well(capsys, argv)
+    assert [p.name for p in folder.iterdir()] == (["s"] if code == 0 else [])  # no temporary folder left
+    if code == 0:
+        worlds, cols = read_suite(out)
+        assert len(worlds) == len(cols["file"]) >= int(n) >= 1
+
+
+@pytest.fixture(scope="module")
+def sweep_made(tmp_path_factory):
+    """(a whole sweep's table, an interrupted sweep's parts folder, a finished dataset), made once."""
+    import pyarrow.parquet as pq
+
+    from iapf_jax import sweep as sw
+
+    folder = tmp_path_factory.mktemp("made")
+    ref = folder / "ref.parquet"
+    assert main(_sweep(ref)) == 0
+    real = sw.iter_chunks
+
+    def killed(*a, **k):
+        for i, item in enumerate(real(*a, **k)):
+            if i == 2:
+                raise KeyboardInterrupt
+            yield item
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sw, "iter_chunks", killed)
+        assert main(_sweep(folder / "out.parquet")) == 130
+    assert main(_sweep(folder / "ds", "--format", "dataset")) == 0
+    return pq.read_table(ref), folder / "out.parquet.parts", folder / "ds"
+
+
+def _damage(path, op: str, at: float) -> None:
+    data = path.read_bytes()
+    k = min(int(at * len(data)), len(data) - 1)
+    if op == "flip":
+        path.write_bytes(data[:k] + bytes([data[k] ^ 0xFF]) + data[k + 1 :])
+    elif op == "truncate":
+        path.write_bytes(data[:k])
+    elif op == "zero":
+        path.write_bytes(b"")
+    elif op == "append":
+        path.write_bytes(data + b"\0garbage")
+    else:
+        path.unlink()
+
+
+_DAMAGE = dict(
+    op=st.sampled_from(["flip", "truncate", "zero", "append", "delete"]), at=st.floats(0, 1), which=st.integers(0, 10)
+)
+
+
+@_settings(20)
+@given(**_DAMAGE, dataset=st.booleans())
+def test_fuzz_damaged_parts_and_datasets(tmp_path_factory, capsys, sweep_made, op, at, which, dataset):
+    import shutil
+
+    from iapf_jax.io.tables import read_table
+
+    ref, parts, ds = sweep_made
+    folder = tmp_path_factory.mktemp("damaged")
+    out = folder / ("ds" if dataset else "out.parquet")
+    if dataset:
+        shutil.copytree(ds, out)
+        files = sorted(out.glob("*.parquet"))
+    else:
+        shutil.copytree(parts, folder / "out.parquet.parts")
+        files = sorted((folder / "out.parquet.parts").glob("chunk-*.parquet"))
+    _damage(files[which % len(files)], op, at)
+    if dataset:
+        plotted = ["plot", str(out), "--x", "xi", "--y", "start_y", "--out", str(folder / "h.png")]
+        code, _, _ = _ends_well(capsys, plotted)
+        if code == 0:  # drawn: then the dataset must be whole
+            assert read_table(out)[0].equals(ref)
+    code, _, _ = _ends_well(capsys, _sweep(out, "--resume", *(["--format", "dataset"] if dataset else [])))
+    if code == 0:
+        assert read_table(out)[0].equals(ref)
+
+
+_JSON = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=False), st.text(max_size=4)),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
+    max_leaves=6,
+)
+
+
+@_settings(20)
+@given(
+    key=st.sampled_from(["precision", "configs", "options", "axes", "version", "nope"]),
+    value=_JSON,
+    paths=st.booleans(),
+)
+def test_fuzz_plot_metadata(tmp_path_factory, capsys, sweep_made, key, value, paths):
+    import json as _json
+
+    import pyarrow.parquet as pq
+
+    from iapf_jax.io.tables import META_KEY
+
+    table = sweep_made[0]
+    meta = _json.loads(table.schema.metadata[META_KEY])
+    meta[key] = value
+    folder = tmp_path_factory.mktemp("meta")
+    path = folder / "t.parquet"
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, META_KEY: _json.dumps(meta)}), path)
+    if paths:
+        argv = ["plot", str(path), "--kind", "paths", "--config", E1, "--rows", "0,3", "--out", str(folder / "p.png")]
+    else:
+        argv = ["plot", str(path), "--x", "xi", "--y", "start_y", "--out", str(folder / "h.png")]
+    code, _, _ = _ends_well(capsys, argv)
+    assert (code == 0) == any(p.suffix == ".png" for p in folder.iterdir())
+
+
+@_settings(12)
+@given(
+    margin=st.one_of(st.none(), _ARG, st.floats(0, 0.5).map(repr)),
+    radius=st.one_of(st.none(), st.sampled_from([0.0, 0.05, 0.3, -0.1, float("nan"), 1e9])),
+    obstacles=st.lists(
+        st.tuples(st.floats(1, 9), st.floats(3, 7), st.one_of(st.floats(0, 0.8), st.just(float("nan")))), max_size=5
+    ),
+)
+def test_fuzz_best_inputs(tmp_path_factory, capsys, margin, radius, obstacles):
+    import math
+
+    from test_reliability import _strict_json
+
+    lines = ["[env]", "start = [0.0, 5.0]", "goal = [10.0, 5.0]"]
+    lines.append("obstacles = [" + ", ".join(f"[{x!r}, {y!r}, {r!r}]" for x, y, r in obstacles) + "]")
+    if radius is not None:
+        lines.append(f"robot_radius = {radius!r}")
+    lines += ["[params]", "max_steps = 2000"]
+    cfg = tmp_path_factory.mktemp("best") / "w.toml"
+    cfg.write_text("\n".join(lines) + "\n")
+    argv = ["run", str(cfg), "--planner", "best", "--json"] + ["--margin", margin] * (margin is not None)
+    code, out, _ = _ends_well(capsys, argv)
+    if code == 0:
+        row = _strict_json(out.strip())
+        if row["status"] == "reached":
+            m = float(margin) if margin is not None else ia.PortfolioOptions().margin
+            if row["min_clearance"] is None:  # inf, as strict JSON writes it: nothing to keep clear of
+                assert not obstacles, row
+            else:
+                assert math.isfinite(row["min_clearance"]) and row["min_clearance"] >= m - 1e-9, row
+            assert row["length"] is not None and math.isfinite(row["length"])
+
+
+@_settings(5)
+@given(**_DAMAGE)
+def test_fuzz_the_cache(tmp_path_factory, op, at, which):
+    """A damaged file anywhere in the cache folder (JAX's entries, the program store, the digests): the next
+    fresh process gives the same answer."""
+    import subprocess
+    import sys
+
+    folder = tmp_path_factory.mktemp("cache")
+    env = {**os.environ, "IAPF_CACHE_DIR": str(folder), "XLA_FLAGS": ""}
+    env.pop("IAPF_NO_CACHE", None)
+    argv = [sys.executable, "-m", "iapf_jax.cli", "run", E1, "--json"]
+    first = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.stat().st_size > 0)
+    _damage(files[which % len(files)], op, at)
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "Traceback" not in again.stderr, again.stderr[-2000:]
+    assert again.stdout == first.stdout

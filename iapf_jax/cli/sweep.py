@@ -133,8 +133,15 @@ def _already_done(out: Path, store: SweepStore) -> int:
             f"--resume: {out} exists and is not this sweep's finished table (no {store.parts} to resume); "
             "drop --resume to overwrite it"
         )
+    try:
+        summarized = summarize_table(out)
+    except TableError as err:
+        raise UsageError(
+            f"--resume: {out} is this sweep's table, damaged ({err}; there are no parts to resume); "
+            "drop --resume to run the sweep again"
+        ) from None
     print(f"{out} is already complete (nothing to resume)", file=sys.stderr)
-    print(summary(summarize_table(out)))
+    print(summary(summarized))
     return 0
 
 

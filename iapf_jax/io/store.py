@@ -27,7 +27,16 @@ import pyarrow.parquet as pq
 
 from ..sweep import METRICS, SUMMARY_IN_MEMORY, Chunk, Columns, summarize_pieces
 from .atomic import atomic_write_bytes, process_alive, remove_stale_temporaries
-from .tables import DATASET, DATASET_META, DATASET_PARTS, check_dataset, columns_to_table, status_codes, write_tables
+from .tables import (
+    DATASET,
+    DATASET_META,
+    DATASET_PARTS,
+    TableError,
+    check_dataset,
+    columns_to_table,
+    status_codes,
+    write_tables,
+)
 
 __all__ = [
     "MANIFEST_VERSION",
@@ -302,8 +311,11 @@ def summarize_files(files: Sequence[Path], in_memory: int = SUMMARY_IN_MEMORY) -
 
     def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         for f in files:
-            for batch in pq.ParquetFile(f).iter_batches(columns=["status", "d_trav"]):
-                yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
+            try:  # every column, every page against its checksum: a summary vouches for the whole table
+                for batch in pq.ParquetFile(f, page_checksum_verification=True).iter_batches():
+                    yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
+            except (OSError, pa.ArrowInvalid, KeyError) as err:
+                raise TableError(f"{f}: damaged ({str(err).splitlines()[0] if str(err) else 'unreadable'})") from None
 
     return summarize_pieces(pieces, in_memory)
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from typing import NamedTuple
+from typing import NamedTuple, get_args
 
 import jax
 import numpy as np
 
 from ..layout import is_per_world
 from ..shortcut import DEFAULT_PASSES, DEFAULT_SIZE
-from ..types import GAINS, Env, Params, Status
+from ..types import GAINS, Env, ObstacleLoop, Options, Params, Status
 from ..util import finite_or_none
 
 __all__ = ["PORTFOLIO_MARGIN", "PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
@@ -139,7 +139,8 @@ class PortfolioOptions:
 @dataclasses.dataclass(frozen=True)
 class PortfolioBatch:
     """How the portfolio lays its runs out over pools, devices and calls (the same result whatever they
-    are; speed and memory trade-offs, measured in docs/any-map.md, "The gain portfolio").
+    are, but for ``few_loop``'s rounding; speed and memory trade-offs, measured in docs/any-map.md, "The
+    gain portfolio").
 
     Attributes:
       runs_per_device: on CPU host devices a batch is split over the devices from this many runs per
@@ -159,6 +160,10 @@ class PortfolioBatch:
         bucket, its paths read from the trace in one chunk of at least ``few_points`` positions,
         its shortcuts with every obstacle slot (the same result; larger batches pay for no padding).
       few_points: see ``few``.
+      few_loop: the obstacle loop (:attr:`~iapf_jax.Options.obstacle_loop`) of such a call's runs where
+        the options say ``"auto"``: a few worlds run in milliseconds either way, and the unrolled loop
+        of up to 32 obstacles costs seconds of tracing and compiling in a fresh process (30 discs, empty
+        cache: 13.4 s -> 8.3 s, ``benchmarks/latency.py``). The same function; sums in another order.
     """
 
     runs_per_device: int = 32
@@ -171,6 +176,17 @@ class PortfolioBatch:
     buckets: tuple[int, ...] = (8, 16, 32, 64, 128, 256)
     few: int = 16
     few_points: int = 1024
+    few_loop: ObstacleLoop = "vectorized"
+
+    def __post_init__(self):
+        if self.few_loop not in get_args(ObstacleLoop):
+            raise ValueError(f"PortfolioBatch: few_loop must be one of {get_args(ObstacleLoop)}, got {self.few_loop!r}")
+
+    def run_options(self, options: Options, w: int) -> Options:
+        """The runs' options for a call of ``w`` worlds (``few_loop`` for a few, where ``options`` say auto)."""
+        if w <= self.few and options.obstacle_loop == "auto":
+            return dataclasses.replace(options, obstacle_loop=self.few_loop)
+        return options
 
     def bucket(self, n: int) -> int:
         """The obstacle count ``n`` obstacles are padded to: the first bucket that holds them, else ``n``."""

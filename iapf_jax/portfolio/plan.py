@@ -68,6 +68,7 @@ def plan_portfolio(
     _check_world_inputs(starts.shape[0], env, gains, tol, settings)
     starts, env, gains, tol = host_inputs(starts, env, gains, tol)
     w = starts.shape[0]
+    options = batch.run_options(options, w)
     mirror = mirror_flags(mirror, np.shape(gains.xi)[0])
     n = int(np.shape(env.obstacles)[-2])
     if w <= batch.few and batch.bucket(n) > n:  # one compiled shape per bucket (bit for bit the same runs)
@@ -195,6 +196,7 @@ def score_gains(
     """
     starts, env, gains, tol = host_inputs(np.asarray(jnp.asarray(starts)), env, gains, tol)
     w, k = starts.shape[0], np.shape(gains.xi)[0]
+    options = batch.run_options(options, w)
     runs = run_all(starts, env, gains, mirror_flags(mirror, k), options, tol, batch, stages.run)
     rows = np.arange(w * k)
     few = batch.few_points if w <= batch.few else None
