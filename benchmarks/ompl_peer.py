@@ -27,6 +27,7 @@ except ImportError:  # the benchmark says how to install it
 CHECKER = (
     "Python StateValidityChecker + Python exact segment-disc MotionValidator (no compiled checker in ompl's bindings)"
 )
+TERMINATION = "timedPlannerTerminationCondition"  # what solve() gets (docs/suite.md)
 # The state space: the field with room around it for a detour past a wall's end.
 BOUNDS = ((-2.0, 12.0), (-4.0, 14.0))
 
@@ -100,7 +101,9 @@ def plan(
     ss.setStartAndGoalStates(s, g, tol)
     ss.setPlanner(og.RRTConnect(si) if planner == "rrtconnect" else og.RRTstar(si))
     t = time.perf_counter()
-    status = ss.solve(budget_s)
+    # a timed termination condition, as the compiled peer: Planner::solve(double t) starts a watchdog
+    # thread whenever t >= 1 s (the row then times the thread too)
+    status = ss.solve(ob.timedPlannerTerminationCondition(budget_s))
     solved = ss.haveExactSolutionPath()
     if solved and planner == "rrtconnect":
         ss.simplifySolution()

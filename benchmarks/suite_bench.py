@@ -16,15 +16,22 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
   (these compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
-* ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan.
+* ``rrtstar``: OMPL RRT* for a fixed ``--ompl-time`` s per plan;
+* ``rrtconnect_cpp``, ``rrtstar_cpp``: the same two planners in C++ (Debian's ``libompl-dev``) with a
+  compiled state checker and the exact segment-disc motion validator (``ompl_cpp/peer.cpp``, built here;
+  "not available: ..." when the library or a compiler is missing). Every OMPL row's ``solve`` gets a
+  ``timedPlannerTerminationCondition`` (``solve(double)`` would start a watchdog thread from 1 s).
 
 Per planner (and per family): success (goal reached within tol by a path
 whose every segment is clear of every disc: ``iapf_jax.collision``), collision
 rate (the path touches or enters a disc), path length / shortest path (median,
 p90, over successes; the shortest is the suite's lower bound, so a ratio is
-never flattering), plans/s (APF: one ``plan_batch`` call over all worlds,
-compile time apart, median of repeats; OMPL: one plan after another on one
-core). Writes the JSON rows to ``--out``, a markdown table beside it (``.md``)
+never flattering), plans/s and plans/s per core (APF: one ``plan_batch`` call
+over all worlds on every host device, compile time apart, median of repeats;
+OMPL: one plan after another on one core), and the paths' quality over the
+successes (median, p10, p90): least clearance (exact, segment by segment), the
+share of the path's length within 0.1 of an obstacle, and total turning (the
+sum of absolute heading changes). Writes the JSON rows to ``--out``, a markdown table beside it (``.md``)
 and figures to ``--figures``. Each row runs with the XLA flags of the CLI mode
 it stands for: the APF rows with those of ``iapf run`` (float64 code without
 FMA), the portfolio rows (``iapf_plus_e6_shortcut``, ``best``, ``best_float32``)
@@ -60,10 +67,11 @@ import tomllib  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+import ompl_cpp_peer  # noqa: E402
 import ompl_peer  # noqa: E402
 
 from iapf_jax import Options, Params, Status, plan, plan_batch, plotting  # noqa: E402
-from iapf_jax.collision import path_clearance, polyline_length  # noqa: E402
+from iapf_jax.collision import host_near_share, host_turning, path_clearance, polyline_length  # noqa: E402
 from iapf_jax.io.config import config_dir  # noqa: E402
 from iapf_jax.io.suite import read_suite, world_problem, write_suite  # noqa: E402
 from iapf_jax.layout import pad_env, stack_envs  # noqa: E402
@@ -86,6 +94,7 @@ MODES = {  # worlds per family, timing repeats, whether to run the portfolio row
     "full": dict(per_family=125, repeats=3, portfolio=True),
 }
 TOL = 0.01  # every planner's goal tolerance (the paper's)
+NEAR = 0.1  # the quality column "near": the share of a path's length within this of an obstacle
 
 
 @dataclasses.dataclass
@@ -258,9 +267,23 @@ def env_of(world, n: int = 64):
 
 
 def run_ompl(worlds, planner: str, budget_s: float) -> Outcome:
+    results = [
+        ompl_peer.plan(w.start, w.goal, w.obstacles, w.robot_radius, planner, budget_s, TOL)
+        for w in harness.progress(worlds, desc=planner, unit="world")
+    ]
+    return ompl_outcome(worlds, results)
+
+
+def run_ompl_cpp(exe, worlds, planner: str, budget_s: float, seed: int) -> Outcome:
+    """The compiled peer on every world (one process, one core, one plan after another)."""
+    log(f"{planner}_cpp: {len(worlds)} worlds in the compiled OMPL peer ...")
+    return ompl_outcome(worlds, ompl_cpp_peer.plan_all(exe, worlds, planner, budget_s, TOL, seed))
+
+
+def ompl_outcome(worlds, results) -> Outcome:
+    """An OMPL row from its per-world results: every path checked again with ``iapf_jax.collision``."""
     reached, clear, length, paths, seconds = [], [], [], [], 0.0
-    for w in harness.progress(worlds, desc=planner, unit="world"):
-        r = ompl_peer.plan(w.start, w.goal, w.obstacles, w.robot_radius, planner, budget_s, TOL)
+    for w, r in zip(worlds, results):
         seconds += r.seconds
         ok = r.solved and len(r.path) > 0 and np.hypot(*(r.path[-1] - w.goal)) < TOL
         path = r.path if len(r.path) else w.start[None]
@@ -280,12 +303,26 @@ def run_ompl(worlds, planner: str, budget_s: float) -> Outcome:
     )
 
 
-def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: str) -> dict:
+def path_quality(out: Outcome, worlds) -> tuple[np.ndarray, np.ndarray]:
+    """(W,) share of each path's length within :data:`NEAR` of an obstacle, (W,) its total turning (rad)."""
+    near = np.array([host_near_share(p, w.env(jnp.float64), NEAR) for p, w in zip(out.paths, worlds)])
+    return near, np.array([host_turning(p) for p in out.paths])
+
+
+def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: str, quality) -> dict:
     feasible = where & (index["feasible"] == "feasible")
     success = out.reached & (out.clearance > 0)
     ratio = out.length / index["shortest_lower"]
     ok = feasible & success
     q = (lambda p: float(np.quantile(ratio[ok], p))) if ok.any() else (lambda p: None)
+
+    def spread(x) -> dict:  # median, p10, p90 over the successes
+        return {
+            k: float(np.quantile(x[ok], p)) if ok.any() else None
+            for k, p in (("p10", 0.1), ("median", 0.5), ("p90", 0.9))
+        }
+
+    near, turning = quality
     return {
         "planner": name,
         "family": family,
@@ -297,8 +334,12 @@ def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: s
         "ratio_median": q(0.5),
         "ratio_p90": q(0.9),
         "plans_per_s": out.plans_per_s,
+        "plans_per_s_per_core": out.plans_per_s / out.cores,
         "compile_s": out.compile_s,
         "cores": out.cores,
+        "clearance": spread(out.clearance),
+        f"near_{NEAR}": spread(near),
+        "turning_rad": spread(turning),
         "gain_sets": out.k,
         "recorded_differs": out.mismatch,
     }
@@ -310,8 +351,10 @@ def markdown(rows: list[dict], meta: dict) -> str:
         f"{meta['seed']}; {meta['cpu_model']}, {meta['cores']} cores, JAX {meta['jax']}, OMPL {meta['ompl_checker']}; "
         f"RRT* budget {meta['ompl_time_s']} s per plan. Regenerate: `{meta['command']}`.",
         "",
-        "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | gain sets | compile s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | plans/s per core "
+        f"| least clearance (p10, median) | share within {NEAR} (median, p90) | turning, rad (median, p90) "
+        "| gain sets | compile s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
 
     def f(x, fmt):
@@ -323,6 +366,10 @@ def markdown(rows: list[dict], meta: dict) -> str:
         lines.append(
             f"| {r['planner']} | {f(r['success'], '.1%')} | {f(r['collision'], '.1%')} | "
             f"{f(r['ratio_median'], '.3f')}, {f(r['ratio_p90'], '.3f')} | {r['plans_per_s']:,.0f} | {r['cores']} | "
+            f"{r['plans_per_s_per_core']:,.0f} | "
+            f"{f(r['clearance']['p10'], '.3f')}, {f(r['clearance']['median'], '.3f')} | "
+            f"{f(r[f'near_{NEAR}']['median'], '.2f')}, {f(r[f'near_{NEAR}']['p90'], '.2f')} | "
+            f"{f(r['turning_rad']['median'], '.2f')}, {f(r['turning_rad']['p90'], '.2f')} | "
             f"{r['gain_sets']} | {r['compile_s']:.1f} |"
         )
     fams = sorted({r["family"] for r in rows} - {"all"})
@@ -406,17 +453,34 @@ def main(argv=None) -> int:
     log(f"rrtconnect: {outcomes['rrtconnect'].plans_per_s:,.1f} plans/s")
     outcomes["rrtstar"] = run_ompl(worlds, "rrtstar", args.ompl_time)
     log(f"rrtstar: {outcomes['rrtstar'].plans_per_s:,.1f} plans/s")
+    cpp = ompl_cpp_peer.unavailable()
+    if cpp is None:
+        exe = ompl_cpp_peer.build()
+        for planner, budget in (("rrtconnect", args.ompl_cap), ("rrtstar", args.ompl_time)):
+            outcomes[f"{planner}_cpp"] = run_ompl_cpp(exe, worlds, planner, budget, args.seed)
+            log(f"{planner}_cpp: {outcomes[f'{planner}_cpp'].plans_per_s:,.1f} plans/s")
+        cpp_note = f"OMPL {ompl_cpp_peer.version()} (Debian libompl-dev), {' '.join(ompl_cpp_peer.FLAGS)}"
+    else:
+        cpp_note = f"not available: {cpp}"
+        log(f"rrtconnect_cpp, rrtstar_cpp: {cpp_note}")
     rows = []
     fams = ["all", *dict.fromkeys(index["family"])]
     for name, o in outcomes.items():
+        quality = path_quality(o, worlds)
         for fam in fams:
             where = np.ones(len(worlds), bool) if fam == "all" else index["family"] == fam
-            rows.append(summarize(name, o, index, where, fam))
+            rows.append(summarize(name, o, index, where, fam, quality))
     meta.update(
         worlds=len(worlds),
         families=len(fams) - 1,
         seed=args.seed,
         ompl_checker=ompl_peer.CHECKER,
+        ompl_cpp=cpp_note,
+        ompl_termination={
+            name: f"{ompl_peer.TERMINATION}({args.ompl_cap if name.startswith('rrtconnect') else args.ompl_time})"
+            for name in outcomes
+            if name.startswith("rrt")
+        },
         ompl_time_s=args.ompl_time,
         ompl_cap_s=args.ompl_cap,
         command="python benchmarks/suite_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]),

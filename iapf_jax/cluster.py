@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 import os
 import socket
 import threading
@@ -387,7 +388,9 @@ def local_client(n_workers: int, threads: int = 1, **cluster_kwargs) -> Iterator
             processes=True,
             # no dashboard, and its HTTP server on a free port (the default 8787 may be taken)
             scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
-            **cluster_kwargs,
+            # errors only from the scheduler, nannies and workers: a Ctrl-C of the process group made the
+            # workers log cancelled tasks as warnings (the command says "interrupted" itself)
+            **{"silence_logs": logging.ERROR, **cluster_kwargs},
         ) as cluster,
         distributed.Client(cluster, set_as_default=False) as client,
     ):

@@ -16,6 +16,8 @@ from .types import Array, Env
 
 __all__ = [
     "host_clearance",
+    "host_near_share",
+    "host_turning",
     "path_clearance",
     "path_is_clear",
     "polyline_length",
@@ -86,6 +88,56 @@ def host_clearance(points, n_points, env, chunk: int = 256) -> np.ndarray:
         got = d.min(axis=(1, 2), initial=np.inf)
         out[lo:hi] = np.where(n[lo:hi] > 0, got, np.nan)
     return out
+
+
+def host_near_share(path, env: Env, distance: float = 0.1) -> float:
+    """The share of the length of the polyline ``path`` ((K, 2)) that runs within ``distance`` of an obstacle
+    of the one world ``env`` (its clearance, distance to the surface minus the robot radius, below ``distance``).
+
+    Exact, in NumPy float64: on each segment the part inside each disc grown by ``distance`` is an interval
+    of its parameter (a quadratic's roots), and the union of those intervals is measured. 0 for a path of
+    no length or a world without obstacles; masked obstacles ignored.
+    """
+    p = np.asarray(path, np.float64).reshape(-1, 2)
+    obs = np.asarray(env.obstacles, np.float64).reshape(-1, 2)
+    rad = np.broadcast_to(np.asarray(env.obstacle_radius, np.float64), obs.shape[:1])
+    keep = np.ones(len(obs), bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
+    if len(p) < 2 or not keep.any():
+        return 0.0
+    obs, grown = obs[keep], rad[keep] + float(np.asarray(env.robot_radius)) + distance
+    a, d = p[:-1], p[1:] - p[:-1]
+    dd = (d * d).sum(-1)  # (S,)
+    lengths = np.sqrt(dd)
+    if lengths.sum() <= 0:
+        return 0.0
+    w = a[:, None] - obs[None]  # (S, N, 2)
+    bq = (w * d[:, None]).sum(-1)
+    cq = (w * w).sum(-1) - grown[None] ** 2
+    disc = bq * bq - dd[:, None] * cq
+    ok = (dd[:, None] > 0) & (disc > 0)
+    root = np.sqrt(np.where(ok, disc, 0.0))
+    den = np.where(dd > 0, dd, 1.0)[:, None]
+    lo = np.where(ok, np.clip((-bq - root) / den, 0.0, 1.0), 0.0)
+    hi = np.where(ok, np.clip((-bq + root) / den, 0.0, 1.0), 0.0)
+    order = np.argsort(lo, axis=1)
+    lo, hi = np.take_along_axis(lo, order, 1), np.take_along_axis(hi, order, 1)
+    reach = np.maximum.accumulate(hi, axis=1)  # the union of intervals sorted by their start
+    before = np.concatenate([np.zeros((len(lo), 1)), reach[:, :-1]], axis=1)
+    covered = np.maximum(hi - np.maximum(lo, before), 0.0).sum(axis=1)  # (S,) in [0, 1]
+    return float((covered * lengths).sum() / lengths.sum())
+
+
+def host_turning(path) -> float:
+    """Total turning of the polyline ``path`` ((K, 2)): the sum of the absolute heading changes between
+    consecutive segments, in radians (segments of zero length skipped). 0 for a straight line."""
+    p = np.asarray(path, np.float64).reshape(-1, 2)
+    d = np.diff(p, axis=0)
+    d = d[(d * d).sum(-1) > 0]
+    if len(d) < 2:
+        return 0.0
+    heading = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.diff(heading)
+    return float(np.abs((turn + np.pi) % (2 * np.pi) - np.pi).sum())
 
 
 def _segments(points: Array, count) -> tuple[Array, Array, Array]:

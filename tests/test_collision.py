@@ -98,3 +98,29 @@ def test_the_squared_test_agrees_with_the_clearances(seed, margin):
     for count in (1, 2, 7, 20):
         c = jnp.int32(count)
         assert bool(_path_is_clear_jit(pts, c, env, m)) == bool(_path_clearance_jit(pts, c, env) > margin)
+
+
+def test_near_share_is_the_exact_length_within_the_distance():
+    from iapf_jax.collision import host_near_share
+
+    env = make_env([10.0, 0.0], [[5.0, 0.5, 0.2]], robot_radius=0.1)  # grown by 0.1: radius 0.4 at (5, 0.5)
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    # the line y = 0 meets the circle of radius 0.4 round (5, 0.5)? 0.5 > 0.4: never
+    assert host_near_share(path, env, 0.1) == 0.0
+    # within 0.3: radius 0.6, a chord of 2 sqrt(0.36 - 0.25) on a line of length 10
+    np.testing.assert_allclose(host_near_share(path, env, 0.3), 2 * np.sqrt(0.11) / 10, rtol=1e-12)
+    # cut in two segments at the disc's x, and overlapping discs counted once
+    two = make_env([10.0, 0.0], [[5.0, 0.5, 0.2], [5.0, 0.5, 0.2]], robot_radius=0.1)
+    split = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]])
+    np.testing.assert_allclose(host_near_share(split, two, 0.3), 2 * np.sqrt(0.11) / 10, rtol=1e-12)
+    assert host_near_share(path[:1], env) == 0.0
+
+
+def test_turning_sums_the_heading_changes():
+    from iapf_jax.collision import host_turning
+
+    assert host_turning([[0, 0], [1, 0], [2, 0]]) == 0.0
+    np.testing.assert_allclose(host_turning([[0, 0], [1, 0], [1, 1], [0, 1]]), np.pi)  # two left turns
+    np.testing.assert_allclose(host_turning([[0, 0], [1, 0], [1, 1], [2, 1]]), np.pi)  # left, then right
+    np.testing.assert_allclose(host_turning([[0, 0], [1, 0], [1, 0], [1, 1]]), np.pi / 2)  # a repeated point
+    np.testing.assert_allclose(host_turning([[0, 0], [1, 0], [0, 0.0001]]), np.pi, rtol=1e-3)  # back: ~pi
