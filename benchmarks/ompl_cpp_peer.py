@@ -42,13 +42,21 @@ def unavailable() -> str | None:
 
 
 def version() -> str:
-    """The OMPL version of the headers (e.g. ``1.5.2``), from its config.h."""
+    """The OMPL version of the headers (e.g. ``1.5.2``), from the MAJOR/MINOR/PATCH macros of its config.h
+    (Debian's OMPL_VERSION string is empty)."""
     inc = _headers()
     text = Path(inc, "ompl", "config.h").read_text() if inc else ""
+    parts = {}
     for line in text.splitlines():
-        if "OMPL_VERSION " in line:
-            return line.split()[-1].strip('"')
-    return "unknown"
+        f = line.split()
+        if (
+            len(f) == 3
+            and f[0] == "#define"
+            and f[1] in ("OMPL_MAJOR_VERSION", "OMPL_MINOR_VERSION", "OMPL_PATCH_VERSION")
+        ):
+            parts[f[1]] = f[2]
+    names = ("OMPL_MAJOR_VERSION", "OMPL_MINOR_VERSION", "OMPL_PATCH_VERSION")
+    return ".".join(parts[n] for n in names) if len(parts) == 3 else "unknown"
 
 
 def build() -> Path:

@@ -348,8 +348,11 @@ def summarize(name: str, out: Outcome, index: dict, where: np.ndarray, family: s
 def markdown(rows: list[dict], meta: dict) -> str:
     lines = [
         f"Suite benchmark ({meta['mode']}): {meta['worlds']} worlds in {meta['families']} families, seed "
-        f"{meta['seed']}; {meta['cpu_model']}, {meta['cores']} cores, JAX {meta['jax']}, OMPL {meta['ompl_checker']}; "
-        f"RRT* budget {meta['ompl_time_s']} s per plan. Regenerate: `{meta['command']}`.",
+        f"{meta['seed']}; {meta['cpu_model']}, {meta['cores']} cores, JAX {meta['jax']}; OMPL rows `rrtconnect`, "
+        f"`rrtstar`: {meta['ompl_checker']}; `_cpp` rows: {meta.get('ompl_cpp', 'not run')}, compiled checkers; "
+        f"every OMPL row's solve() with {', '.join(sorted(set(meta.get('ompl_termination', {}).values())))}; "
+        f"RRT* budget {meta['ompl_time_s']} s per plan. Plans/s per core: plans/s / cores used. "
+        f"Regenerate: `{meta['command']}`.",
         "",
         "| planner | success | collision | length / shortest (median, p90) | plans/s | cores | plans/s per core "
         f"| least clearance (p10, median) | share within {NEAR} (median, p90) | turning, rad (median, p90) "
