@@ -13,6 +13,7 @@ from __future__ import annotations
 import glob
 import hashlib
 import os
+import shlex
 import shutil
 import subprocess
 from pathlib import Path
@@ -27,6 +28,11 @@ FLAGS = ["-O3", "-DNDEBUG", "-std=c++17"]
 TERMINATION = "timedPlannerTerminationCondition"  # what the compiled rows' solve() gets
 
 
+def _cxx() -> list[str]:
+    """The compiler command: ``$CXX`` (which may carry arguments, e.g. ``ccache g++``), else ``c++``."""
+    return shlex.split(os.environ.get("CXX", "")) or ["c++"]
+
+
 def _headers() -> str | None:
     found = sorted(glob.glob("/usr/include/ompl-*/ompl/geometric/SimpleSetup.h"))
     return str(Path(found[-1]).parents[2]) if found else None
@@ -34,7 +40,7 @@ def _headers() -> str | None:
 
 def unavailable() -> str | None:
     """Why the compiled peer cannot be built here (None: it can)."""
-    if shutil.which(os.environ.get("CXX", "c++")) is None:
+    if shutil.which(_cxx()[0]) is None:
         return "no C++ compiler (c++ or $CXX)"
     if _headers() is None:
         return "OMPL's headers are missing (sudo apt-get install libompl-dev)"
@@ -64,14 +70,14 @@ def build() -> Path:
     why = unavailable()
     if why:
         raise RuntimeError(why)
-    cxx = os.environ.get("CXX", "c++")
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join([cxx, *FLAGS]).encode()).hexdigest()[:16]
+    cxx = _cxx()
+    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join([*cxx, *FLAGS]).encode()).hexdigest()[:16]
     exe = BUILD / f"peer-{digest}"
     if exe.exists():
         return exe
     BUILD.mkdir(parents=True, exist_ok=True)
     tmp = exe.with_name(exe.name + f".tmp-{os.getpid()}")
-    cmd = [cxx, *FLAGS, str(SOURCE), f"-I{_headers()}", "-I/usr/include/eigen3", "-lompl", "-o", str(tmp)]
+    cmd = [*cxx, *FLAGS, str(SOURCE), f"-I{_headers()}", "-I/usr/include/eigen3", "-lompl", "-o", str(tmp)]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         tmp.unlink(missing_ok=True)

@@ -458,13 +458,21 @@ def main(argv=None) -> int:
     log(f"rrtstar: {outcomes['rrtstar'].plans_per_s:,.1f} plans/s")
     cpp = ompl_cpp_peer.unavailable()
     if cpp is None:
-        exe = ompl_cpp_peer.build()
-        for planner, budget in (("rrtconnect", args.ompl_cap), ("rrtstar", args.ompl_time)):
-            outcomes[f"{planner}_cpp"] = run_ompl_cpp(exe, worlds, planner, budget, args.seed)
-            log(f"{planner}_cpp: {outcomes[f'{planner}_cpp'].plans_per_s:,.1f} plans/s")
-        cpp_note = f"OMPL {ompl_cpp_peer.version()} (Debian libompl-dev), {' '.join(ompl_cpp_peer.FLAGS)}"
-    else:
-        cpp_note = f"not available: {cpp}"
+        try:  # a build or a run that fails leaves the rows out, as a missing library does
+            exe = ompl_cpp_peer.build()
+            for planner, budget in (("rrtconnect", args.ompl_cap), ("rrtstar", args.ompl_time)):
+                outcomes[f"{planner}_cpp"] = run_ompl_cpp(exe, worlds, planner, budget, args.seed)
+                log(f"{planner}_cpp: {outcomes[f'{planner}_cpp'].plans_per_s:,.1f} plans/s")
+        except RuntimeError as err:
+            cpp = str(err)
+            for planner in ("rrtconnect", "rrtstar"):
+                outcomes.pop(f"{planner}_cpp", None)
+    cpp_note = (
+        f"OMPL {ompl_cpp_peer.version()} (Debian libompl-dev), {' '.join(ompl_cpp_peer.FLAGS)}"
+        if cpp is None
+        else f"not available: {cpp}"
+    )
+    if cpp is not None:
         log(f"rrtconnect_cpp, rrtstar_cpp: {cpp_note}")
     rows = []
     fams = ["all", *dict.fromkeys(index["family"])]

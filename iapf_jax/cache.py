@@ -11,6 +11,7 @@ import atexit
 import hashlib
 import json
 import os
+import time
 from pathlib import Path
 
 import jax
@@ -57,7 +58,10 @@ def _sha256(path: str) -> str:
     return h.hexdigest()
 
 
-def check_entries(folder, record_only: bool = False) -> int:
+SETTLE_S = 2.0  # an entry changed more recently may be being written (JAX writes in place, unlocked)
+
+
+def check_entries(folder, record_only: bool = False, settle_s: float = SETTLE_S) -> int:
     """Checks JAX's cache entries in ``folder`` against the digests recorded when they were first seen, and
     removes the damaged ones; returns how many were removed.
 
@@ -66,8 +70,13 @@ def check_entries(folder, record_only: bool = False) -> int:
     each entry's SHA-256 is recorded in ``iapf-digests.json`` the first time it is seen (by the process that
     wrote it, at exit, or by the next one), with its size and modification time; an entry whose size or time
     changed since is hashed again and removed if its digest no longer matches (JAX then compiles it again
-    and this records the new one). 0-byte entries are removed at once. ``record_only`` records new entries
-    and removes nothing (what a process does at exit for the entries it wrote).
+    and the next check records the new one). 0-byte entries are removed. An entry changed in the last
+    ``settle_s`` seconds is left alone (another process may be writing it). ``record_only`` records new
+    entries and removes or re-records nothing (what a process does at exit for the entries it wrote, with
+    no settling time).
+
+    What this does not find: damage from before an entry was first seen (a write cut short is recorded as
+    it is), and a change that keeps the size and the modification time (bit rot); delete the folder then.
     """
     folder = Path(folder)
     path = folder / DIGESTS
@@ -81,21 +90,30 @@ def check_entries(folder, record_only: bool = False) -> int:
         entries = [e for e in os.scandir(folder) if e.name.endswith("-cache") and e.is_file()]
     except OSError:
         return 0
+    now = time.time()
     removed, seen, changed = 0, {}, False
     for e in entries:
         try:
             st = e.stat()
+            old = known.get(e.name)
+            old = old if isinstance(old, list) and len(old) == 3 else None
+            if now - st.st_mtime < settle_s:  # maybe being written: keep what is known, judge it next time
+                if old is not None:
+                    seen[e.name] = old
+                continue
             if st.st_size == 0:
                 if not record_only:
                     os.unlink(e.path)
                     removed += 1
                 continue
-            old = known.get(e.name)
-            if isinstance(old, list) and len(old) == 3 and old[:2] == [st.st_size, st.st_mtime_ns]:
+            if old is not None and old[:2] == [st.st_size, st.st_mtime_ns]:
+                seen[e.name] = old
+                continue
+            if old is not None and record_only:  # changed since recorded: the next check judges it
                 seen[e.name] = old
                 continue
             digest = _sha256(e.path)
-            if isinstance(old, list) and len(old) == 3 and old[2] != digest and not record_only:
+            if old is not None and old[2] != digest:
                 os.unlink(e.path)  # changed since it was written: JAX would run it as it is
                 removed += 1
                 changed = True
@@ -154,7 +172,9 @@ def enable_jax_cache(path=None) -> Path:
     check_entries(folder)
     if str(folder) not in _RECORD_AT_EXIT:  # the entries this process writes get their digests at its exit
         _RECORD_AT_EXIT.add(str(folder))
-        atexit.register(check_entries, folder, True)
+        # its own writes are done (JAX writes as it compiles): no settling time; an entry of another
+        # process caught mid-write is recorded short, found changed by the next check and compiled again
+        atexit.register(check_entries, folder, True, 0.0)
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -376,7 +376,9 @@ def local_client(n_workers: int, threads: int = 1, **cluster_kwargs) -> Iterator
     """``with local_client(2) as client:`` a client of a new cluster of ``n_workers`` local processes.
 
     Each worker has ``threads`` threads and no dashboard; the cluster stops with
-    the block. ``cluster_kwargs`` go to ``distributed.LocalCluster`` (e.g.
+    the block. Its scheduler, nannies and workers log errors only (``silence_logs``;
+    pass ``silence_logs=logging.WARNING`` to see their warnings: memory pauses,
+    restarts). ``cluster_kwargs`` go to ``distributed.LocalCluster`` (e.g.
     ``env={...}``, the workers' environment variables).
     """
     distributed = require_dask()
@@ -404,8 +406,10 @@ _TRACKER_WARNING = "ignore:resource_tracker:UserWarning"
 
 @contextlib.contextmanager
 def _quiet_resource_tracker() -> Iterator[None]:
-    """``PYTHONWARNINGS`` without the resource tracker's leaked-semaphore warning while a local cluster
-    starts (the tracker, a process of its own started then, reads it), as it was afterwards."""
+    """``PYTHONWARNINGS`` with the resource tracker's leaked-semaphore warning ignored for the life of a local
+    cluster (the tracker, a process of its own started with the cluster's first semaphore, reads it at its
+    start; one started earlier in the process keeps its own), as it was afterwards. The variable is the
+    process's: threads and subprocesses started meanwhile see it too."""
     before = os.environ.get("PYTHONWARNINGS")
     os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [before, _TRACKER_WARNING]))
     try:

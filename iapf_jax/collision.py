@@ -98,6 +98,8 @@ def host_near_share(path, env: Env, distance: float = 0.1) -> float:
     of its parameter (a quadratic's roots), and the union of those intervals is measured. 0 for a path of
     no length or a world without obstacles; masked obstacles ignored.
     """
+    if not (isinstance(distance, (int, float, np.floating)) and np.isfinite(distance) and distance >= 0):
+        raise ValueError(f"host_near_share: distance must be a finite number >= 0, got {distance!r}")
     p = np.asarray(path, np.float64).reshape(-1, 2)
     obs = np.asarray(env.obstacles, np.float64).reshape(-1, 2)
     rad = np.broadcast_to(np.asarray(env.obstacle_radius, np.float64), obs.shape[:1])

@@ -179,16 +179,29 @@ def test_a_program_split_over_host_devices_is_stored_and_read_back(store):
 
 
 def test_jax_cache_entries_changed_since_written_are_removed(tmp_path):
+    import time
+
     from iapf_jax.cache import DIGESTS, check_entries
 
     entry = tmp_path / "jit_f-abc-cache"
-    entry.write_bytes(b"native code")
+
+    def write(data: bytes, age: float = 60.0) -> None:  # written `age` seconds ago
+        entry.write_bytes(data)
+        t = time.time() - age
+        os.utime(entry, (t, t))
+
+    write(b"native code")
     assert check_entries(tmp_path) == 0 and entry.exists() and DIGESTS in {p.name for p in tmp_path.iterdir()}
     assert check_entries(tmp_path) == 0 and entry.exists()  # unchanged: kept (size and time match, no hash)
-    entry.write_bytes(b"native cod3")  # one byte changed (its time changes with it)
+    write(b"native cod3", age=0.0)  # one byte changed just now: maybe being written, left for the next check
+    assert check_entries(tmp_path) == 0 and entry.exists()
+    assert check_entries(tmp_path, record_only=True) == 0 and entry.exists()  # an exit records no new digest
+    write(b"native cod3", age=30.0)
+    assert check_entries(tmp_path) == 1 and not entry.exists()
+    write(b"")  # an old empty entry (a full disk) goes
     assert check_entries(tmp_path) == 1 and not entry.exists()
     (tmp_path / DIGESTS).write_text("{not json")  # a damaged record is started afresh, nothing removed
-    entry.write_bytes(b"other code")
+    write(b"other code")
     assert check_entries(tmp_path) == 0 and entry.exists()
 
 
@@ -214,6 +227,7 @@ def test_a_damaged_jax_cache_entry_in_a_valid_stream_is_compiled_again(tmp_path)
         raw[at + 200] ^= 0xFF  # inside the object code, the protobuf around it intact
         damaged[p] = zlib.compress(bytes(raw))
         p.write_bytes(damaged[p])
+        os.utime(p, (p.stat().st_mtime - 60, p.stat().st_mtime - 60))  # damaged a minute ago, not being written
     assert damaged
     again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]

@@ -123,7 +123,10 @@ int main() {
     Discs d;
     for (size_t i = 0; i < n; ++i) {
       double x, y, r;
-      std::cin >> x >> y >> r;
+      if (!(std::cin >> x >> y >> r)) {
+        std::fprintf(stderr, "peer: world %zu: obstacle %zu is cut short\n", w, i);
+        return 2;
+      }
       const double rr = r + robot;
       if (rr > 0) {
         d.x.push_back(x);

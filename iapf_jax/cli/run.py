@@ -118,8 +118,10 @@ def main(args) -> int:
         check_output_path(args.path_out, "--path-out")
     n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
     if args.planner == "best":
-        n = PortfolioBatch().bucket(n_obs) if len(problems) <= PortfolioBatch().few else n_obs
-        with compile_note(f"the best planner for {n} obstacles ({args.precision})", f"best/{args.precision}/{n}"):
+        few = len(problems) <= PortfolioBatch().few
+        n = PortfolioBatch().bucket(n_obs) if few else n_obs
+        kind = f"best/{args.precision}/{n}/{'few' if few else 'batch'}"  # other programs, other compile times
+        with compile_note(f"the best planner for {n} obstacles ({args.precision})", kind):
             rows, paths = _run_best(args, problems)
     else:
         what = f"{args.method}{'' if args.no_aux else '+v'}/{args.precision}/{n_obs}"

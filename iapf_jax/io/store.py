@@ -311,10 +311,12 @@ def summarize_files(files: Sequence[Path], in_memory: int = SUMMARY_IN_MEMORY) -
 
     def pieces() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         for f in files:
-            try:  # every column, every page against its checksum: a summary vouches for the whole table
+            try:  # every column, every page against its checksum (where written with them: tables since 0.2)
                 for batch in pq.ParquetFile(f, page_checksum_verification=True).iter_batches():
                     yield status_codes(batch.column("status")), batch.column("d_trav").to_numpy()
-            except (OSError, pa.ArrowInvalid, KeyError) as err:
+            except (PermissionError, FileNotFoundError):
+                raise  # not damage: said as it is
+            except (OSError, pa.ArrowException, KeyError) as err:
                 raise TableError(f"{f}: damaged ({str(err).splitlines()[0] if str(err) else 'unreadable'})") from None
 
     return summarize_pieces(pieces, in_memory)

@@ -207,7 +207,7 @@ def write_suite(
     except OSError as err:  # a full disk or a lost folder: say where (the write itself names no file)
         if err.filename:
             raise
-        raise OSError(err.errno, f"{err.strerror or err} (writing the suite {out}; nothing kept)", str(out)) from err
+        raise OSError(err.errno or 0, f"{err.strerror or err} (writing the suite; nothing kept)", str(out)) from err
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out / f"{INDEX_STEM}{ext}"

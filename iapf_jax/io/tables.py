@@ -9,6 +9,7 @@ produced them), CSV files cannot.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 from typing import Any, Callable, Iterable
@@ -94,7 +95,12 @@ def register_format(fmt: TableFormat) -> TableFormat:
 
 register_format(
     TableFormat(
-        "parquet", (".parquet", ".pq"), lambda t, p: pq.write_table(t, p), pq.read_table, True, pq.ParquetWriter
+        "parquet",
+        (".parquet", ".pq"),
+        lambda t, p: pq.write_table(t, p, write_page_checksum=True),  # a flipped byte is caught on reading
+        pq.read_table,
+        True,
+        functools.partial(pq.ParquetWriter, write_page_checksum=True),
     )
 )
 register_format(

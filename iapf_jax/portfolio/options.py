@@ -158,7 +158,8 @@ class PortfolioBatch:
         a new map of another obstacle count or path length runs the programs compiled for the last
         one (what ``iapf run --planner best`` and ``iapf serve`` meet): its obstacles padded to their
         bucket, its paths read from the trace in one chunk of at least ``few_points`` positions,
-        its shortcuts with every obstacle slot (the same result; larger batches pay for no padding).
+        its shortcuts with every obstacle slot (the same result as without, in one obstacle loop; larger
+        batches pay for no padding).
       few_points: see ``few``.
       few_loop: the obstacle loop (:attr:`~iapf_jax.Options.obstacle_loop`) of such a call's runs where
         the options say ``"auto"``: a few worlds run in milliseconds either way, and the unrolled loop

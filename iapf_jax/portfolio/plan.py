@@ -56,7 +56,8 @@ def plan_portfolio(
       tol: (W,) goal tolerance per world, overriding ``gains.tol`` (None: the gains').
       mirror: (K,) bool, which sets run mirrored; None: :func:`default_mirror`
         with the default gains, no set mirrored with given ``gains``.
-      batch: :class:`PortfolioBatch`, how the runs are laid out (the same result, speed only).
+      batch: :class:`PortfolioBatch`, how the runs are laid out (the same result but for the rounding of
+        ``few_loop``: a call of at most ``batch.few`` worlds sums over obstacles in another order).
       stages: :class:`~.candidates.Stages`, the compiled pieces it calls (the batch, the checks, the shortcuts).
 
     Returns:
