@@ -57,7 +57,7 @@ def host_clearance(points, n_points, env, chunk: int = 256) -> np.ndarray:
     """
     pts = np.asarray(points, np.float64)
     n = np.asarray(n_points).reshape(-1)
-    w, size = pts.shape[0], pts.shape[1]
+    w = pts.shape[0]
     obs = np.asarray(env.obstacles, np.float64)
     per_world = obs.ndim == 3
     out = np.full(w, np.nan)
@@ -71,10 +71,10 @@ def host_clearance(points, n_points, env, chunk: int = 256) -> np.ndarray:
         robot = np.broadcast_to(robot[sel] if per_world and robot.ndim == 1 else robot, (hi - lo,))
         mask = np.ones(c.shape[:2], bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)
         mask = np.broadcast_to(mask[sel] if per_world and mask.ndim == 2 else mask, c.shape[:2])
-        p = pts[lo:hi]
         k = np.maximum(n[lo:hi], 1)
-        a = p[:, :-1] if size > 1 else p
-        b = p[:, 1:] if size > 1 else p
+        p = pts[lo:hi, : max(int(k.max()), 2)]  # the slots past the longest path hold no segment
+        a = p[:, :-1] if p.shape[1] > 1 else p
+        b = p[:, 1:] if p.shape[1] > 1 else p
         seg = np.arange(a.shape[1])[None] < (k - 1)[:, None]  # the real segments
         b = np.where(seg[..., None], b, a)  # the rest collapsed to a point
         use = seg | (np.arange(a.shape[1])[None] == 0)  # at least the first (a single point)

@@ -42,6 +42,11 @@ def test_host_clearance_is_path_clearance():
         world = jax.tree.map(lambda x, i=i: x[i], env)
         np.testing.assert_allclose(got[i], float(path_clearance(jnp.asarray(pts[i]), int(n[i]), world)), rtol=1e-12)
     assert np.isnan(host_clearance(pts[:1], [0], jax.tree.map(lambda x: x[0], env)))[0]
+    # the slots past each path are never read (the chunk is cut at its longest path): garbage there, same bits
+    wide = np.concatenate([pts, np.full((len(ws), 40, 2), np.nan)], axis=1)
+    np.testing.assert_array_equal(host_clearance(wide, n, env), got)
+    short = np.minimum(n, 3)
+    np.testing.assert_array_equal(host_clearance(wide, short, env), host_clearance(pts[:, :3], short, env))
 
 
 @pytest.mark.parametrize("margin", [0.0, PORTFOLIO_MARGIN, 0.25])
