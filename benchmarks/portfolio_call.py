@@ -4,7 +4,11 @@ of a warm call (compile apart), and, with ``--profile``, where it goes (cProfile
 The suite's families (seed 2026, ``--n`` worlds each), float64, the default portfolio and margin, in a
 process set up as ``iapf run --planner best`` (its XLA flags):
 
-    python benchmarks/portfolio_call.py [--n 125] [--repeats 3] [--profile]
+    python benchmarks/portfolio_call.py [--n 125] [--repeats 3] [--suite DIR] [--profile] [--cull K [--cull-every R]]
+
+``--suite DIR`` (``iapf suite generate``) plans that suite's worlds and prints the length / shortest-path
+ratios (median, p90) and the least clearance (p10). ``--cull K``: the runs with ``obstacle_loop="culled"``
+and ``cull_k=K`` (a neighbour list of K obstacles chosen every R moves).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import iapf_jax as ia  # noqa: E402
+from iapf_jax.io.suite import read_suite  # noqa: E402
 from iapf_jax.portfolio import PORTFOLIO_OPTIONS, PortfolioOptions, default_gains, default_mirror  # noqa: E402
 
 from machine import cpu_model  # noqa: E402  (beside this file; harness would set the paper profile)
@@ -35,12 +40,21 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=125, help="worlds per family (default 125: 1,000 worlds)")
     ap.add_argument("--repeats", type=int, default=3, help="timed calls after the warm-up (default 3)")
     ap.add_argument("--profile", action="store_true", help="also profile one call (cProfile, own time)")
+    ap.add_argument("--suite", help="a suite folder (iapf suite generate) instead of --n: length ratios too")
+    ap.add_argument("--cull", type=int, default=0, help="neighbour list of K obstacles (default 0: the full sum)")
+    ap.add_argument("--cull-every", type=int, default=8, help="moves between neighbour lists (default 8)")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
-    ws = ia.generate(list(ia.worlds.FAMILIES), args.n, seed=2026)
+    if args.suite:  # with its shortest-path bounds
+        ws, index = read_suite(args.suite)
+        shortest = np.asarray(index["shortest_lower"])
+    else:
+        ws, shortest = ia.generate(list(ia.worlds.FAMILIES), args.n, seed=2026), None
     starts = np.stack([w.start for w in ws])
     env = ia.stack_envs([w.env(jnp.float64) for w in ws])
     opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=5000)
+    if args.cull:
+        opts = dataclasses.replace(opts, obstacle_loop="culled", cull_k=args.cull, cull_every=args.cull_every)
     gains, mirror = default_gains(jnp.float64), default_mirror()
 
     def call():
@@ -59,6 +73,11 @@ def main() -> None:
     print(f"first call {first:.1f} s (compile included); warm: median {med:.3f} s of {args.repeats} "
           f"(min {min(times):.3f}, max {max(times):.3f}), {len(ws) / med:,.0f} plans/s; "
           f"reached {np.mean(res.status == ia.Status.REACHED):.1%}")  # fmt: skip
+    if shortest is not None:
+        ratio = np.asarray(res.length) / shortest
+        ok = np.isfinite(ratio)
+        print(f"length / shortest: median {np.median(ratio[ok]):.4f}, p90 {np.percentile(ratio[ok], 90):.4f}; "
+              f"least clearance p10 {np.percentile(np.asarray(res.clearance)[ok], 10):.4f}")  # fmt: skip
     if args.profile:
         prof = cProfile.Profile()
         prof.enable()

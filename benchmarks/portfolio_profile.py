@@ -1,6 +1,6 @@
 """Where ``plan_portfolio``'s time goes: the batch, recording the reached runs again, shortcutting.
 
-    python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4] [--precision float32]
+    python benchmarks/portfolio_profile.py [--suite DIR] [--repeats 2] [--top 4] [--precision float32] [--cull K]
         [--portfolio benchmarks/portfolio_train.json:K] [--out FILE.json]
 
 Plans every world of a suite (default: the training suite of
@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--portfolio", help="FILE:K, the first K sets chosen in a portfolio_train.py JSON")
     ap.add_argument("--precision", choices=["float64", "float32"], default="float64", help="the planner's dtype")
     ap.add_argument("--out", type=Path, help="write the timings as JSON")
+    ap.add_argument("--cull", type=int, default=0, help="obstacle_loop='culled' with cull_k=K (default 0: off)")
     args = ap.parse_args(argv)
     dt = jnp.float64 if args.precision == "float64" else jnp.float32
     gains = mirror = None  # the default portfolio
@@ -77,6 +78,8 @@ def main(argv=None) -> int:
     starts = jnp.asarray(np.stack([w.start for w in worlds]), dt)
     env = stack_envs([w.env(dt) for w in worlds])
     opts = dataclasses.replace(pf.PORTFOLIO_OPTIONS, max_steps=5000)
+    if args.cull:
+        opts = dataclasses.replace(opts, obstacle_loop="culled", cull_k=args.cull)
     settings = pf.PortfolioOptions(top=args.top)
     for rep in range(args.repeats + 1):
         spent.clear()

@@ -12,7 +12,8 @@ their shortest-path bounds into ``--suite DIR`` (reused when it exists; see
 * ``iapf_plus_e6``: I-APF+ (``method="iapf_plus"``) with the E6 gains, its own path;
 * ``iapf_plus_e6_shortcut``: the same, shortcut (``plan_portfolio`` of one gain set);
 * ``best``: ``iapf run --planner best``: I-APF+ with the default portfolio and shortcutting
-  (``best_float32``: the same with ``--precision float32``)
+  (``best_float32``: the same with ``--precision float32``; ``best_culled``: the same with
+  ``Options(obstacle_loop="culled")``, a neighbour list of 16 obstacles every 8 moves)
   (these compile for minutes: with ``--quick`` or ``--smoke`` only given ``--any-map``);
 * ``rrtconnect``: OMPL RRTConnect until the first solution (at most
   ``--ompl-cap`` s), then ``simplifySolution``;
@@ -34,7 +35,7 @@ share of the path's length within 0.1 of an obstacle, and total turning (the
 sum of absolute heading changes). Writes the JSON rows to ``--out``, a markdown table beside it (``.md``)
 and figures to ``--figures``. Each row runs with the XLA flags of the CLI mode
 it stands for: the APF rows with those of ``iapf run`` (float64 code without
-FMA), the portfolio rows (``iapf_plus_e6_shortcut``, ``best``, ``best_float32``)
+FMA), the portfolio rows (``iapf_plus_e6_shortcut``, ``best``, ``best_float32``, ``best_culled``)
 in a child process with those of ``iapf run --planner best`` (narrow loops as
 one kernel each, FMA kept).
 """
@@ -219,6 +220,10 @@ def portfolio_rows(worlds, repeats: int) -> dict[str, Outcome]:
     best = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=steps)  # what --planner best runs
     for name, dt in (("best", jnp.float64), ("best_float32", jnp.float32)):
         rows[name] = run_portfolio(worlds, default_gains(dt), PortfolioOptions(), best, repeats, default_mirror(), dt)
+    culled = dataclasses.replace(best, obstacle_loop="culled")  # issue 28's cull lever, measured beside best
+    rows["best_culled"] = run_portfolio(
+        worlds, default_gains(jnp.float64), PortfolioOptions(), culled, repeats, default_mirror(), jnp.float64
+    )
     for name, o in rows.items():
         log(f"{name}: {o.plans_per_s:,.0f} plans/s (compile {o.compile_s:.1f} s)")
     return rows

@@ -44,6 +44,7 @@ __all__ = [
     "make_stepper",
     "plan",
     "plan_path",
+    "run_steps",
     "stop_status",
     "unit_heading",
 ]
@@ -141,6 +142,10 @@ class State(NamedTuple):
     forces: Array  # (max_steps, 4) or (0, 4)
     virt: Array  # (K, 2) virtual obstacles (a method with ``escape`` K; else (0, 2))
     n_virt: Array  # () int32 virtual obstacles placed
+    # the neighbour list of a culled run (Options.obstacle_loop): (cull_k, 4 + C) rows (potentials.listed),
+    # or (cull_k,) int32 indices for a method without constants; else (0,)
+    near: Array
+    near_at: Array  # (2,) d_trav where it was chosen and the (k+1)-th surface distance there (else (0,))
 
     @property
     def q(self) -> Array:
@@ -149,18 +154,61 @@ class State(NamedTuple):
 
 
 class Stepper(NamedTuple):
-    """The three functions of one run, built by :func:`make_stepper`.
+    """The functions of one run, built by :func:`make_stepper`.
 
     Attributes:
       init: ``start (2,) -> State``, the state before the first move.
       step: ``State -> State``, one move; a finished state (status != RUNNING)
         passes through unchanged, so any loop kind can iterate it.
       finish: ``State -> Result``.
+      every: a culled run (``Options.obstacle_loop="culled"``) chooses its neighbour list again at the
+        moves that are multiples of ``every`` (0: not culled) ...
+      refresh: ... ``State -> State``, the list chosen again if due (a select, not a branch) ...
+      move: ... and ``State -> State``, a step that keeps the list: ``step`` is ``move(refresh(st))``
+        with ``refresh`` under a branch. A loop over blocks of ``every`` moves from a multiple of it
+        calls ``refresh`` once per block (:func:`run_steps`), the same run without a branch per step.
     """
 
     init: Callable[[Array], State]
     step: Callable[[State], State]
     finish: Callable[[State], Result]
+    every: int = 0
+    refresh: Callable[[State], State] = lambda st: st
+    move: Callable[[State], State] | None = None
+
+
+def run_steps(stepper: Stepper, st: State, length: int, trace: bool = False):
+    """``length`` moves of ``stepper`` from ``st`` (a stopped run stays put): the state after, and with
+    ``trace`` the position after each move (length, 2), else None.
+
+    A culled run whose list interval divides ``length`` runs blocks of ``stepper.every`` moves, the
+    list chosen once per block; the same bits as ``length`` calls of ``stepper.step``.
+    """
+
+    def body(s, _):
+        s = stepper.step(s)
+        return s, jnp.stack([s.x, s.y]) if trace else None
+
+    if stepper.every and stepper.move is not None and length % stepper.every == 0:
+        move = stepper.move
+
+        def block(s, _):
+            s = stepper.refresh(s)
+            listed = s.near  # a constant of the block's loop (XLA reads it as one), not a loop carry
+
+            def inner(s, _):
+                s = move(s, listed)
+                return s, jnp.stack([s.x, s.y]) if trace else None
+
+            return jax.lax.scan(inner, s, None, length=stepper.every)
+
+        if not trace:
+            return jax.lax.fori_loop(0, length // stepper.every, lambda i, s: block(s, None)[0], st), None
+        st, ys = jax.lax.scan(block, st, None, length=length // stepper.every)
+        return st, ys.reshape(length, 2)
+    if not trace:
+        return jax.lax.fori_loop(0, length, lambda i, s: stepper.step(s), st), None
+    return jax.lax.scan(body, st, None, length=length)
 
 
 def _pack(rx: Array, ry: Array) -> Array:
@@ -186,17 +234,17 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
     method = pot.get_method(options.method)
     if options.force == "eq22" and method.closed_form is None:
         raise ValueError(f"force='eq22' is a closed form of the iapf method; method {options.method!r} has none")
-    u = pot.repulsive_fn(params, env, options.method, options.obstacle_loop)
+    u = pot.repulsive_fn(params, env, options.method, options.obstacle_loop, options.cull_k)
     u_virtual = pot.virtual_fn(params, env, method.goal_fade) if method.escape else None
 
-    def repulsion(x, y, virt=None, n_virt=None):
-        """(F_rep,x, F_rep,y) at (x, y), with the virtual obstacles if given."""
+    def repulsion(x, y, virt=None, n_virt=None, near=None):
+        """(F_rep,x, F_rep,y) at (x, y), with the virtual obstacles if given (over ``near`` if given)."""
         if options.force == "eq22":
             f_rep = method.closed_form(jnp.stack([x, y]), params, env)
             return f_rep[0], f_rep[1]
 
         def total(x, y):
-            value = u(x, y)[0]
+            value = u(x, y, near)[0]
             if u_virtual is not None and virt is not None:
                 value = value + u_virtual(x, y, virt, n_virt)
             return value
@@ -204,9 +252,9 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
         gx, gy = jax.grad(total, argnums=(0, 1))(x, y)
         return -gx, -gy
 
-    def min_s(x, y):
-        """The smallest surface distance of the real obstacles at (x, y)."""
-        return u(x, y)[1]
+    def min_s(x, y, near=None):
+        """The smallest surface distance of the real obstacles at (x, y) (of those in ``near`` if given)."""
+        return u(x, y, near)[1]
 
     with_aux = method.aux and options.aux
 
@@ -229,11 +277,24 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
     window_dist = options.trap_ratio * options.trap_window * params.c
     method = pot.get_method(options.method)
     n_escape = method.escape
+    cull = pot.culls(int(jnp.shape(env.obstacles)[0]), options.obstacle_loop, options.cull_k)
+
+    def choose(x, y, d_trav):
+        """The neighbour list at (x, y) and where it was chosen (culled runs; else empty)."""
+        if not cull:
+            return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), x.dtype)
+        if method.constants is not None and method.term is not None:  # the listed rows, no gather per step
+            near, s_next = pot.listed(params, env, options.method, x, y, options.cull_k)
+            near = near.astype(x.dtype)
+        else:
+            near, s_next = pot.nearest(x, y, env, options.cull_k)
+        return near, jnp.stack([d_trav, s_next.astype(x.dtype)])
 
     def init(start: Array) -> State:
         dtype = start.dtype
         virt, n_virt = jnp.zeros((n_escape, 2), dtype), jnp.zeros((), jnp.int32)
-        rx, ry = repulsion(start[0], start[1], virt, n_virt)
+        near, near_at = choose(start[0], start[1], jnp.zeros((), dtype))
+        rx, ry = repulsion(start[0], start[1], virt, n_virt, near if cull else None)
         n_traj = options.max_steps + 1 if options.record else 0
         n_force = options.max_steps if options.record else 0
         return State(
@@ -251,13 +312,19 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             forces=jnp.zeros((n_force, 4), dtype),
             virt=virt,
             n_virt=n_virt,
+            near=near,
+            near_at=near_at,
         )
 
-    def step(st: State) -> State:
+    def move(st: State, listed: Array | None = None) -> State:
         x, y = st.x, st.y
         running = st.status == Status.RUNNING
         fx, fy, v, fynew = forces(x, y, *_unpack(st.rep))
-        clear = min_surface(x, y) - env.robot_radius
+        near = (st.near if listed is None else listed) if cull else None
+        s_min = min_surface(x, y, near)
+        if cull:  # an obstacle off the list is at least the (k+1)-th distance less the way since away
+            s_min = jnp.minimum(s_min, st.near_at[1] - (st.d_trav - st.near_at[0]))
+        clear = s_min - env.robot_radius
         dgoal = pot.norm2(x - env.goal[0], y - env.goal[1])
         check_trap = (st.steps > 0) & (st.steps % options.trap_window == 0)
         trapped = check_trap & (pot.norm2(x - st.anchor_x, y - st.anchor_y) < window_dist)
@@ -286,7 +353,7 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         length = jnp.minimum(params.c, dgoal) if method.goal_step else params.c
         x_new = jnp.where(move, x + length * hx, x)
         y_new = jnp.where(move, y + length * hy, y)
-        rx, ry = repulsion(x_new, y_new, virt, n_virt)  # for the next step (see State)
+        rx, ry = repulsion(x_new, y_new, virt, n_virt, near)  # for the next step (see State)
         steps = st.steps + move.astype(jnp.int32)
         traj, force_trace = st.traj, st.forces
         if options.record:
@@ -309,7 +376,27 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             forces=force_trace,
             virt=virt,
             n_virt=n_virt,
+            near=st.near,
+            near_at=st.near_at,
         )
+
+    def due(st: State) -> Array:
+        return (st.status == Status.RUNNING) & (st.steps % options.cull_every == 0)
+
+    def rechoose(st: State) -> State:
+        near, near_at = choose(st.x, st.y, st.d_trav)
+        return st._replace(near=near, near_at=near_at)
+
+    def refresh(st: State) -> State:
+        fresh, keep = rechoose(st), due(st)
+        return st._replace(
+            near=jnp.where(keep, fresh.near, st.near), near_at=jnp.where(keep, fresh.near_at, st.near_at)
+        )
+
+    def step(st: State) -> State:
+        if cull:
+            st = jax.lax.cond(due(st), rechoose, lambda s: s, st)
+        return move(st)
 
     def finish(st: State) -> Result:
         traj = force_trace = None
@@ -328,7 +415,9 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             forces=force_trace,
         )
 
-    return Stepper(init=init, step=step, finish=finish)
+    if not cull:
+        return Stepper(init=init, step=step, finish=finish)
+    return Stepper(init=init, step=step, finish=finish, every=options.cull_every, refresh=refresh, move=move)
 
 
 def is_running(st: State) -> Array:

@@ -32,12 +32,16 @@ __all__ = [
     "VIRTUAL_RADIUS",
     "adaptive_gains",
     "attractive_potential",
+    "culls",
     "get_method",
     "goal_fade",
     "iapf_potential",
     "iapf_repulsive_force_eq22",
     "iapf_repulsive_potential",
     "iapf_repulsive_terms",
+    "listed",
+    "listed_sum",
+    "nearest",
     "norm2",
     "obstacle_sum",
     "potential",
@@ -182,6 +186,13 @@ class Method:
         a point obstacle is put where the robot is (its repulsion pushes the
         robot out of the local minimum; it is not an obstacle for collisions)
         and the run goes on; TRAPPED only once all are placed. 0: off.
+      constants, term: the same terms split in two, for a culled run
+        (``Options.obstacle_loop="culled"``) to keep its listed obstacles'
+        run constants beside their positions: ``constants(params, env) -> C
+        (N,) arrays`` and ``term(s, c, params) -> U`` for one obstacle's
+        distance ``s`` and its C constants ``c``; ``terms`` must equal
+        ``term(s, [x[i] for x in constants(params, env)], params)``. None: a
+        culled run gathers through ``terms`` at every step (slower).
     """
 
     name: str
@@ -191,6 +202,8 @@ class Method:
     goal_fade: float = 0.0
     goal_step: bool = False
     escape: int = 0
+    constants: Callable[[Params, Env], tuple[Array, ...]] | None = None
+    term: Callable[[Array, tuple, Params], Array] | None = None
 
 
 METHODS: dict[str, Method] = {}
@@ -219,18 +232,105 @@ def _tapf_terms(params: Params, env: Env) -> TermFn:
     return lambda s, i: tapf_repulsive_terms(s, params.r, params.eta)
 
 
-def unrolls(n_obstacles: int, obstacle_loop: str) -> bool:
-    """Whether ``obstacle_loop`` writes the sum over ``n_obstacles`` as an unrolled loop."""
+def _iapf_term(s: Array, c: tuple, params: Params) -> Array:
+    return iapf_repulsive_terms(s, c[0], c[1], params.m)
+
+
+def _tapf_term(s: Array, c: tuple, params: Params) -> Array:
+    return tapf_repulsive_terms(s, params.r, params.eta)
+
+
+def culls(n_obstacles: int, obstacle_loop: str, cull_k: int) -> bool:
+    """Whether ``obstacle_loop`` sums over a neighbour list of ``cull_k`` of the ``n_obstacles``."""
+    return obstacle_loop == "culled" and n_obstacles > cull_k
+
+
+def unrolls(n_obstacles: int, obstacle_loop: str, cull_k: int | None = None) -> bool:
+    """Whether ``obstacle_loop`` writes the sum over ``n_obstacles`` as an unrolled loop.
+
+    A culled sum (``cull_k`` given, :func:`culls`) is over its ``cull_k`` listed obstacles; a ``"culled"``
+    loop that does not cull is ``"auto"``.
+    """
+    if obstacle_loop == "culled":
+        n_obstacles = min(n_obstacles, cull_k or n_obstacles)
+        obstacle_loop = "auto"
     return obstacle_loop == "unrolled" or (obstacle_loop == "auto" and n_obstacles <= UNROLL_MAX)
 
 
-def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = False) -> tuple[Array, Array]:
+def nearest(x: Array, y: Array, env: Env, k: int) -> tuple[Array, Array]:
+    """The neighbour list of ``obstacle_loop="culled"`` at (x, y): the ``k`` obstacles of least surface
+    distance (ties: the first slot) and the (k+1)-th least distance (inf past the real ones; NaN if any
+    distance is NaN).
+
+    Returns:
+      (idx (k,) int32, s_next ()); needs more than ``k`` obstacle slots.
+    """
+    obstacles = jnp.asarray(env.obstacles)
+    s = norm2(x - obstacles[:, 0], y - obstacles[:, 1]) - jnp.asarray(env.obstacle_radius)
+    if env.obstacle_mask is not None:
+        s = jnp.where(env.obstacle_mask, s, jnp.inf)
+    # k passes of argmin, not lax.top_k (XLA:CPU sorts for it: about 10x the time here) nor ranks by
+    # counting (N^2 compares: as dear as the moves between two lists); docs/any-map.md, "The obstacle cull"
+    slots = jnp.arange(s.shape[0], dtype=jnp.int32)
+    left, idx = s, []
+    for _ in range(k):
+        i = jnp.argmin(left).astype(jnp.int32)
+        idx.append(i)
+        left = jnp.where(slots == i, jnp.inf, left)
+    s_next = jnp.where(jnp.any(jnp.isnan(s)), jnp.nan, jnp.min(left))
+    return jax.lax.stop_gradient(jnp.stack(idx)), jax.lax.stop_gradient(s_next)
+
+
+def listed(params: Params, env: Env, method: str, x: Array, y: Array, k: int) -> tuple[Array, Array]:
+    """The neighbour list at (x, y) as a table, for a method with ``constants`` (:class:`Method`):
+    (table (4 + C, k), s_next ()), rows x, y, radius, real (1/0) and the C run constants of the ``k``
+    nearest obstacles (:func:`nearest`), so a culled step reads them without a gather."""
+    m = get_method(method)
+    assert m.constants is not None
+    near, s_next = nearest(x, y, env, k)
+    n = jnp.shape(env.obstacles)[0]
+    obstacles = jnp.asarray(env.obstacles)
+    radius = jnp.broadcast_to(jnp.asarray(env.obstacle_radius, obstacles.dtype), (n,))
+    real = jnp.ones((n,), obstacles.dtype) if env.obstacle_mask is None else env.obstacle_mask.astype(obstacles.dtype)
+    cols = [obstacles[:, 0], obstacles[:, 1], radius, real]
+    cols += [jnp.broadcast_to(jnp.asarray(c, obstacles.dtype), (n,)) for c in m.constants(params, env)]
+    table = jnp.stack(cols)[:, near]  # one gather per list, none per step
+    return jax.lax.stop_gradient(table), jax.lax.stop_gradient(s_next)
+
+
+def listed_sum(x: Array, y: Array, table: Array, method: Method, params: Params, unroll: bool):
+    """(sum of the listed obstacles' terms, their least surface distance) at (x, y), from a :func:`listed`
+    table (4 + C, k); padding columns (real 0) add 0 and distance inf."""
+    assert method.term is not None
+
+    def one(row):
+        s = norm2(x - row[0], y - row[1]) - row[2]
+        real = row[3] > 0
+        u = safe_mask(real, lambda d: method.term(d, tuple(row[4:]), params), s)
+        return u, jnp.where(real, s, jnp.inf)
+
+    if not unroll:
+        u, s = one(table)
+        return jnp.sum(u), jnp.min(s)
+    total: Array | float = 0.0
+    min_s: Array | float = jnp.inf
+    for j in range(table.shape[1]):
+        u, s = one(table[:, j])
+        total = total + u
+        min_s = jnp.minimum(min_s, s)
+    return jnp.asarray(total), jnp.asarray(min_s)
+
+
+def obstacle_sum(
+    x: Array, y: Array, env: Env, term: TermFn, unroll: bool = False, near: Array | None = None
+) -> tuple[Array, Array]:
     """(sum_i term(S_i, i), min_i S_i) at the point (x, y): the one sum over obstacles.
 
     ``unroll`` writes it as a Python loop over the static obstacle count (under
     ``vmap`` each obstacle's term is elementwise work on contiguous (B,) arrays,
     which XLA:CPU fuses well); otherwise it is one op on the (N,) distances.
     Both are the same function (tests check they agree). Without obstacles: (0, inf).
+    ``near`` (k,) int32 (:func:`nearest`): the sum and the minimum over those obstacles only.
     """
     n_obs = jnp.shape(env.obstacles)[0]
     if n_obs == 0:
@@ -238,6 +338,10 @@ def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = Fals
     obstacles, radius = jnp.asarray(env.obstacles), jnp.asarray(env.obstacle_radius)
     ox, oy = obstacles[:, 0], obstacles[:, 1]
     mask = env.obstacle_mask
+    index: Array | slice = slice(None)
+    if near is not None:  # the listed obstacles, gathered; term(s, i) reads their run constants at i = near
+        ox, oy, radius, index = ox[near], oy[near], jnp.broadcast_to(radius, (n_obs,))[near], near
+        n_obs = near.shape[0]
 
     def masked(s, i):
         # a padding entry: its term is exactly 0 and its distance inf (input masked: no NaN in a gradient)
@@ -247,12 +351,12 @@ def obstacle_sum(x: Array, y: Array, env: Env, term: TermFn, unroll: bool = Fals
         return safe_mask(real, lambda d: term(d, i), s), jnp.where(real, s, jnp.inf)
 
     if not unroll:
-        u, s = masked(norm2(x - ox, y - oy) - radius, slice(None))
+        u, s = masked(norm2(x - ox, y - oy) - radius, index)
         return jnp.sum(u), jnp.min(s)
     total: Array | float = 0.0
     min_s: Array | float = jnp.inf
     for i in range(n_obs):
-        u, s = masked(norm2(x - ox[i], y - oy[i]) - radius[i], i)
+        u, s = masked(norm2(x - ox[i], y - oy[i]) - radius[i], i if near is None else near[i])
         total = total + u
         min_s = jnp.minimum(min_s, s)
     return jnp.asarray(total), jnp.asarray(min_s)
@@ -264,20 +368,29 @@ def goal_fade(x: Array, y: Array, env: Env, kappa: float) -> Array:
     return d2 / (d2 + kappa * kappa)
 
 
-def repulsive_fn(params: Params, env: Env, method: str = "iapf", obstacle_loop: str = "vectorized"):
-    """Returns ``u(x, y) -> (U_rep, min surface distance)`` for one run, run constants hoisted.
+def repulsive_fn(
+    params: Params, env: Env, method: str = "iapf", obstacle_loop: str = "vectorized", cull_k: int | None = None
+):
+    """Returns ``u(x, y, near=None) -> (U_rep, min surface distance)`` for one run, run constants hoisted.
 
-    ``u`` takes the two coordinates as separate scalars (see :func:`norm2`).
-    A method's ``goal_fade`` multiplies U_rep by :func:`goal_fade`.
+    ``u`` takes the two coordinates as separate scalars (see :func:`norm2`);
+    ``near``, a neighbour list (:func:`nearest`) of ``cull_k`` obstacles, sums
+    over those only. A method's ``goal_fade`` multiplies U_rep by :func:`goal_fade`.
     """
     m = get_method(method)
     term = m.terms(params, env)
-    unroll = unrolls(env.obstacles.shape[0], obstacle_loop)
-    if not m.goal_fade:
-        return lambda x, y: obstacle_sum(x, y, env, term, unroll)
+    unroll = unrolls(env.obstacles.shape[0], obstacle_loop, cull_k)
 
-    def faded(x, y):
-        u, min_s = obstacle_sum(x, y, env, term, unroll)
+    def total(x, y, near=None):
+        if near is not None and jnp.issubdtype(near.dtype, jnp.floating):  # a listed table
+            return listed_sum(x, y, near, m, params, unroll)
+        return obstacle_sum(x, y, env, term, unroll, near)
+
+    if not m.goal_fade:
+        return total
+
+    def faded(x, y, near=None):
+        u, min_s = total(x, y, near)
         return goal_fade(x, y, env, m.goal_fade) * u, min_s
 
     return faded
@@ -354,10 +467,25 @@ def iapf_repulsive_force_eq22(q: Array, params: Params, env: Env) -> Array:
     return jnp.sum(coef[:, None] * (env.obstacles - q), axis=0)
 
 
-register_method(Method("iapf", _iapf_terms, aux=True, closed_form=iapf_repulsive_force_eq22))
-register_method(Method("tapf", _tapf_terms))
+register_method(
+    Method(
+        "iapf", _iapf_terms, aux=True, closed_form=iapf_repulsive_force_eq22, constants=adaptive_gains, term=_iapf_term
+    )
+)
+register_method(Method("tapf", _tapf_terms, constants=lambda params, env: (), term=_tapf_term))
 # Our variant for arbitrary maps (docs/any-map.md): I-APF whose goal is an
 # equilibrium, whose steps shorten at the goal, and which escapes traps.
 GOAL_FADE = 0.5
 ESCAPES = 8
-register_method(Method("iapf_plus", _iapf_terms, aux=True, goal_fade=GOAL_FADE, goal_step=True, escape=ESCAPES))
+register_method(
+    Method(
+        "iapf_plus",
+        _iapf_terms,
+        aux=True,
+        goal_fade=GOAL_FADE,
+        goal_step=True,
+        escape=ESCAPES,
+        constants=adaptive_gains,
+        term=_iapf_term,
+    )
+)

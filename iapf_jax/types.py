@@ -49,7 +49,7 @@ Array = jax.Array
 ArrayLike = jax.typing.ArrayLike
 
 ForceKind = Literal["grad", "eq22"]
-ObstacleLoop = Literal["auto", "unrolled", "vectorized"]
+ObstacleLoop = Literal["auto", "unrolled", "vectorized", "culled"]
 LoopKind = Literal["while", "scan", "checkpointed"]
 Engine = Literal["pool", "vmap"]
 Precision = Literal["float32", "float64"]
@@ -254,7 +254,16 @@ class Options:
       obstacle_loop: how the sum over obstacles is written (the same function;
         a speed trade-off only): ``"auto"`` (default) unrolls it up to
         :data:`iapf_jax.potentials.UNROLL_MAX` obstacles and is one op on the
-        (N, 2) array above; ``"unrolled"``; ``"vectorized"``.
+        (N, 2) array above; ``"unrolled"``; ``"vectorized"``. ``"culled"`` is
+        not the same function: each run sums over its ``cull_k`` obstacles
+        nearest the point where it last chose them, every ``cull_every`` moves
+        (a neighbour list; the farther ones' terms are dropped, an error
+        measured in docs/any-map.md, "The obstacle cull"), and its clearance is
+        the least of theirs and a bound on the others' (the (k+1)-th distance
+        at the choice less the way since), so no collision is missed; with at
+        most ``cull_k`` obstacles it is ``"auto"``. The paper's method keeps
+        the full sum unless asked.
+      cull_k, cull_every: the neighbour list of ``obstacle_loop="culled"``.
       loop: the loop kind (same status, steps and metrics; a transform trade-off):
         ``"while"``: ``lax.while_loop``, stops at the outcome; jit, vmap and
         forward mode (``jvp``/``jacfwd``) only.
@@ -277,6 +286,8 @@ class Options:
     record: bool = False
     obstacle_loop: ObstacleLoop = "auto"
     loop: LoopKind = "while"
+    cull_k: int = 16
+    cull_every: int = 8
 
     def __post_init__(self):
         _one_of("force", self.force, ForceKind)
@@ -284,15 +295,16 @@ class Options:
         _one_of("loop", self.loop, LoopKind)
         if not isinstance(self.method, str):
             raise ValueError(f"method must be a method name, got {self.method!r}")
-        for name in ("max_steps", "trap_window"):
+        for name in ("max_steps", "trap_window", "cull_k", "cull_every"):
             v = getattr(self, name)
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
                 raise ValueError(f"{name} must be an integer, got {type(v).__name__} {v!r}")
             object.__setattr__(self, name, int(v))  # a NumPy integer too, as a plain (hashable, equal) int
         if not 1 <= self.max_steps <= MAX_STEPS_LIMIT:
             raise ValueError(f"max_steps must be in 1..{MAX_STEPS_LIMIT} (an int32 step count), got {self.max_steps}")
-        if self.trap_window < 1:
-            raise ValueError(f"trap_window must be >= 1, got {self.trap_window}")
+        for name in ("trap_window", "cull_k", "cull_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         tr = self.trap_ratio
         if isinstance(tr, (bool, np.bool_)) or not isinstance(tr, numbers.Real) or not math.isfinite(tr) or tr < 0:
             raise ValueError(f"trap_ratio must be a finite number >= 0, got {tr!r}")

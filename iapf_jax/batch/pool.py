@@ -19,7 +19,7 @@ import jax.numpy as jnp
 
 from .. import potentials as pot
 from ..layout import batch_axes, take
-from ..planner import Rules, State, make_stepper
+from ..planner import Rules, State, Stepper, make_stepper, run_steps
 from ..types import Array, Env, Options, Params, Result, Status
 from .trace import Trace
 
@@ -65,7 +65,9 @@ def auto_lanes(n_obstacles: int, options: Options, dtype=None, runs_per_device: 
     With the run ``dtype`` and the ``runs_per_device`` given, a small float32
     batch (at most 1,024 runs per device, obstacle loop unrolled) gets 64 lanes.
     """
-    if pot.unrolls(n_obstacles, options.obstacle_loop):
+    if pot.culls(n_obstacles, options.obstacle_loop, options.cull_k):  # a sum over the listed obstacles
+        n_obstacles = options.cull_k
+    if pot.unrolls(n_obstacles, options.obstacle_loop, options.cull_k):
         small = runs_per_device is not None and runs_per_device <= _SMALL_RUNS_PER_DEVICE
         if small and dtype is not None:
             return _SEQUENTIAL_LANES.get(str(jnp.dtype(dtype)), _UNROLLED_LANES)
@@ -80,15 +82,10 @@ def stage_widths(w: int) -> tuple[int, ...]:
     return (w, w // _TAIL_RATIO) if w // _TAIL_RATIO >= _MIN_STAGE_LANES else (w,)
 
 
-def traced_segment(step, st: State, length: int) -> tuple[State, Array]:
-    """``length`` calls of the one-run ``step`` from ``st``: (the state after, the position after each call
-    (length, 2)); a stopped run stays put. The segment both the traced pool and the recording run."""
-
-    def body(s, _):
-        s = step(s)
-        return s, jnp.stack([s.x, s.y])
-
-    return jax.lax.scan(body, st, None, length=length)
+def traced_segment(stepper: Stepper, st: State, length: int) -> tuple[State, Array]:
+    """``length`` moves of the one-run ``stepper`` from ``st``: (the state after, the position after each
+    move (length, 2)); a stopped run stays put. The segment both the traced pool and the recording run."""
+    return run_steps(stepper, st, length, trace=True)
 
 
 class _Pool(NamedTuple):
@@ -143,12 +140,9 @@ def run_pool(
         return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
 
     def run_segment(p, e, st):
-        step = stepper(p, e).step
         # a fixed trip count, not a per-lane condition: under vmap a batched
         # while condition would add a select on every state leaf at every step
-        if not capacity:
-            return jax.lax.fori_loop(0, segment, lambda i, s: step(s), st), None
-        return traced_segment(step, st, segment)
+        return run_steps(stepper(p, e), st, segment, trace=bool(capacity))
 
     def finish(p, e, st):
         return stepper(p, e).finish(st)

@@ -95,7 +95,7 @@ def _segment(st, params, env, options: Options, devs):
     """RECORD_SEGMENT steps of every lane: (state, positions (L, RECORD_SEGMENT, 2)); a stopped run stays put."""
 
     def one(st, p, e):
-        return traced_segment(_stepper(st.q, p, e, options).step, st, RECORD_SEGMENT)
+        return traced_segment(_stepper(st.q, p, e, options), st, RECORD_SEGMENT)
 
     return _per_lane(one, devs, st, params, env)
 

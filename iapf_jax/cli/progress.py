@@ -19,7 +19,7 @@ def add_progress(p, what: str = "a progress bar") -> None:
         default=None,
         help=f"{what} on stderr, also in pipes and CI (default: only on a terminal)",
     )
-    g.add_argument("--no-progress", dest="progress", action="store_false", default=None, help=f"no {what}")
+    g.add_argument("--no-progress", dest="progress", action="store_false", default=None, help="no progress bar")
 
 
 def wanted(args) -> bool:
