@@ -10,7 +10,7 @@ options); ``vmap`` and ``jit`` compose with them.
 About thirty names live here; the rest are in namespaces, loaded on first use:
 ``ia.potentials``, ``ia.planner``, ``ia.batch``, ``ia.layout`` (a world's
 arrays), ``ia.metrics``, ``ia.sweep``, ``ia.portfolio``, ``ia.shortcut``,
-``ia.collision``, ``ia.worlds``, ``ia.shortest``, ``ia.io``, ``ia.plotting``,
+``ia.collision``, ``ia.worlds``, ``ia.shortest``, ``ia.io``, ``ia.plotting``, ``ia.team`` (teams of robots),
 ``ia.process`` (XLA flags), ... (:data:`NAMESPACES`). In a notebook, call
 ``ia.configure(cache=True, devices="all")`` first: what the ``iapf`` command sets up.
 
@@ -81,6 +81,7 @@ NAMESPACES = (
     "shortcut",
     "shortest",
     "sweep",
+    "team",
     "tuning",
     "types",
     "worlds",
@@ -122,6 +123,7 @@ if TYPE_CHECKING:
     from . import shortcut as shortcut
     from . import shortest as shortest
     from . import sweep as sweep
+    from . import team as team
     from . import tuning as tuning
     from . import types as types
     from . import worlds as worlds

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .potentials import positions_at
 from .types import Env, Params
 
 __all__ = [
@@ -44,7 +45,17 @@ __all__ = [
 ]
 
 # The rank of each field in a single run's Env; one more axis means one value per run.
-_SINGLE_RANK = {"goal": 1, "obstacles": 2, "obstacle_radius": 1, "robot_radius": 0, "obstacle_mask": 1}
+_SINGLE_RANK = {
+    "goal": 1,
+    "obstacles": 2,
+    "obstacle_radius": 1,
+    "robot_radius": 0,
+    "obstacle_mask": 1,
+    "velocity": 2,
+    "times": 2,
+    "waypoints": 3,
+    "dt": 0,
+}
 
 
 def _traced(env: Env) -> bool:
@@ -58,7 +69,18 @@ def _concrete(x) -> np.ndarray | None:
     return np.asarray(x)
 
 
-def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=None) -> Env:
+def make_env(
+    goal,
+    obstacles=(),
+    obstacle_radius=None,
+    robot_radius=0.0,
+    dtype=None,
+    *,
+    velocity=None,
+    times=None,
+    waypoints=None,
+    dt=None,
+) -> Env:
     """Builds an :class:`Env` from array-likes, checking shapes and values.
 
     Args:
@@ -70,6 +92,12 @@ def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=N
         (N, 3) rows, else 0 (the paper's point obstacles).
       robot_radius: scalar robot radius, >= 0.
       dtype: float dtype; default: JAX's default float dtype.
+      velocity: moving discs (docs/dynamic.md): (N, 2) a constant velocity per disc (0 for a static one) ...
+      times, waypoints: ... and/or (N, P) strictly increasing times and (N, P, 2) positions per disc
+        (piecewise linear, held before the first and after the last; a static disc repeats its
+        position); ``obstacles`` then gives the radii only if (N, 3), its centres must be the
+        waypoints' at t = 0 (or pass ``obstacles=None``-like ``()`` with ``obstacle_radius``).
+      dt: time per planner step with moving discs (default 1.0).
 
     Raises:
       ValueError: naming the argument, its shape and what it should be.
@@ -111,7 +139,64 @@ def make_env(goal, obstacles=(), obstacle_radius=None, robot_radius=0.0, dtype=N
         v = _concrete(x)
         if v is not None and np.any(v < 0):
             raise ValueError(f"make_env: {name} must be >= 0, got {v.tolist()}")
-    return Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
+    env = Env(goal=goal, obstacles=obs, obstacle_radius=radius, robot_radius=robot)
+    if velocity is None and times is None and waypoints is None:
+        if dt is not None:
+            raise ValueError("make_env: dt is the time step of moving discs; give velocity or times and waypoints")
+        return env
+    return _with_motion(env, velocity, times, waypoints, 1.0 if dt is None else dt, dtype)
+
+
+def _with_motion(env: Env, velocity, times, waypoints, dt, dtype) -> Env:
+    """``env`` with the checked fields of moving discs (see :func:`make_env`)."""
+    n = env.obstacles.shape[0]
+    out: dict[str, Any] = {}
+    if velocity is not None:
+        vel = jnp.asarray(velocity, dtype)
+        if vel.shape != (n, 2):
+            raise ValueError(f"make_env: velocity must have shape ({n}, 2), one per disc, got {vel.shape}")
+        out["velocity"] = vel
+    if (times is None) != (waypoints is None):
+        raise ValueError("make_env: times and waypoints go together (one time per waypoint)")
+    if times is not None:
+        t, w = jnp.asarray(times, dtype), jnp.asarray(waypoints, dtype)
+        if t.ndim != 2 or t.shape[0] != n or t.shape[1] < 1:
+            raise ValueError(f"make_env: times must have shape ({n}, P), P >= 1, got {t.shape}")
+        if w.shape != (*t.shape, 2):
+            raise ValueError(f"make_env: waypoints must have shape {(*t.shape, 2)} (one per time), got {w.shape}")
+        tv = _concrete(t)
+        if tv is not None and tv.shape[1] > 1 and not np.all(np.diff(tv, axis=1) > 0):
+            i = int(np.flatnonzero(~np.all(np.diff(tv, axis=1) > 0, axis=1))[0])
+            raise ValueError(f"make_env: times of disc {i} must be strictly increasing, got {tv[i].tolist()}")
+        out["times"], out["waypoints"] = t, w
+    step = jnp.asarray(dt, dtype)
+    if step.shape != ():
+        raise ValueError(f"make_env: dt must be a scalar, got shape {step.shape}")
+    out["dt"] = step
+    for name, x in out.items():
+        v = _concrete(x)
+        if v is not None and not np.all(np.isfinite(v)):
+            raise ValueError(f"make_env: {name} must be finite, got {v.tolist()}")
+    dv = _concrete(step)
+    if dv is not None and not dv > 0:
+        raise ValueError(f"make_env: dt must be > 0, got {float(dv)}")
+    env = env._replace(**out)
+    if times is not None:  # the discs' centres at t = 0 are the waypoints'
+        at0 = positions_at(env, jnp.zeros((), dtype))
+        given, want = _concrete(env.obstacles), _concrete(at0)
+        if n and given is not None and want is not None and not _close(given, want):
+            raise ValueError(
+                "make_env: obstacles must be where the waypoints put the discs at t = 0 "
+                f"({want.tolist()}), got {given.tolist()}"
+            )
+        env = env._replace(obstacles=at0)
+    return env
+
+
+def _close(a, b) -> bool:
+    if a is None or b is None:
+        return True
+    return bool(np.allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.max(np.abs(b), initial=0)))))
 
 
 def _pad(env: Any, n: int, xp) -> Any:
@@ -124,12 +209,22 @@ def _pad(env: Any, n: int, xp) -> Any:
     lead = obstacles.shape[:-2]  # () for one world, (B,) for stacked ones
     mask = xp.ones((*lead, n_obs), bool) if env.obstacle_mask is None else xp.asarray(env.obstacle_mask, bool)
     extra = n - n_obs
+    moving = {}
+    if env.velocity is not None:  # padding discs stand still
+        v = xp.asarray(env.velocity)
+        moving["velocity"] = xp.concatenate([v, xp.zeros((*lead, extra, 2), v.dtype)], axis=-2)
+    if env.times is not None:  # ... at a zero waypoint, with the first disc's times
+        t, w = xp.asarray(env.times), xp.asarray(env.waypoints)
+        fill = xp.zeros((*lead, extra, t.shape[-1]), t.dtype) + t[..., :1, :]
+        moving["times"] = xp.concatenate([t, fill], axis=-2)
+        moving["waypoints"] = xp.concatenate([w, xp.zeros((*lead, extra, *w.shape[-2:]), w.dtype)], axis=-3)
     return env._replace(
         obstacles=xp.concatenate([obstacles, xp.zeros((*lead, extra, 2), obstacles.dtype)], axis=-2),
         obstacle_radius=xp.concatenate(
             [xp.asarray(env.obstacle_radius), xp.zeros((*lead, extra), obstacles.dtype)], axis=-1
         ),
         obstacle_mask=xp.concatenate([mask, xp.zeros((*lead, extra), bool)], axis=-1),
+        **moving,
     )
 
 
@@ -149,12 +244,12 @@ def pad_env(env: Env, n: int) -> Env:
     """
     if not _traced(env):
         host = pad_host(env, n)
-        return host._replace(**{f: jnp.asarray(getattr(host, f)) for f in _PADDED})
+        return host._replace(**{f: jnp.asarray(getattr(host, f)) for f in _PADDED if getattr(host, f) is not None})
     return _pad(env, n, jnp)
 
 
 # The fields padding changes.
-_PADDED = ("obstacles", "obstacle_radius", "obstacle_mask")
+_PADDED = ("obstacles", "obstacle_radius", "obstacle_mask", "velocity", "times", "waypoints")
 
 
 def stack_envs(envs, n: int | None = None) -> Env:
@@ -206,7 +301,24 @@ def check_env(env: Env, batch: int | None = None, where: str = "env") -> None:
             raise ValueError(f"{where}.{name} must have shape {(*lead, n)}, got {jnp.shape(x)}")
     if jnp.shape(env.robot_radius) not in ((), lead):
         raise ValueError(f"{where}.robot_radius must be a scalar, got shape {jnp.shape(env.robot_radius)}")
+    _check_motion(env, lead, n, where)
     check_env_values(env, where)
+
+
+def _check_motion(env: Env, lead: tuple, n: int, where: str) -> None:
+    """ValueError unless the fields of moving discs (if any) have the shapes of ``n`` discs."""
+    if env.velocity is not None and jnp.shape(env.velocity) != (*lead, n, 2):
+        raise ValueError(f"{where}.velocity must have shape {(*lead, n, 2)}, got {jnp.shape(env.velocity)}")
+    if (env.times is None) != (env.waypoints is None):
+        raise ValueError(f"{where}.times and {where}.waypoints go together")
+    if env.times is not None and env.waypoints is not None:
+        ts = jnp.shape(env.times)
+        if len(ts) != len(lead) + 2 or ts[: len(lead) + 1] != (*lead, n) or ts[-1] < 1:
+            raise ValueError(f"{where}.times must have shape {(*lead, n)} + (P,), got {ts}")
+        if jnp.shape(env.waypoints) != (*ts, 2):
+            raise ValueError(f"{where}.waypoints must have shape {(*ts, 2)}, got {jnp.shape(env.waypoints)}")
+    if env.moving and env.dt is not None and jnp.shape(env.dt) not in ((), lead):
+        raise ValueError(f"{where}.dt must be a scalar, got shape {jnp.shape(env.dt)}")
 
 
 def check_env_values(env: Env, where: str = "env") -> None:

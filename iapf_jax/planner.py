@@ -167,6 +167,8 @@ class Stepper(NamedTuple):
       move: ... and ``State -> State``, a step that keeps the list: ``step`` is ``move(refresh(st))``
         with ``refresh`` under a branch. A loop over blocks of ``every`` moves from a multiple of it
         calls ``refresh`` once per block (:func:`run_steps`), the same run without a branch per step.
+      reforce: ``State -> State``, the carried repulsion computed again at the state's point (a team's
+        robot, whose world moved since: :mod:`iapf_jax.team`).
     """
 
     init: Callable[[Array], State]
@@ -175,6 +177,7 @@ class Stepper(NamedTuple):
     every: int = 0
     refresh: Callable[[State], State] = lambda st: st
     move: Callable[[State], State] | None = None
+    reforce: Callable[[State], State] | None = None
 
 
 def run_steps(stepper: Stepper, st: State, length: int, trace: bool = False):
@@ -237,14 +240,22 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
     u = pot.repulsive_fn(params, env, options.method, options.obstacle_loop, options.cull_k)
     u_virtual = pot.virtual_fn(params, env, method.goal_fade) if method.escape else None
 
-    def repulsion(x, y, virt=None, n_virt=None, near=None):
-        """(F_rep,x, F_rep,y) at (x, y), with the virtual obstacles if given (over ``near`` if given)."""
+    def u_at(t):
+        """The repulsion of the world at time ``t`` (a static world: ``u``, whatever ``t``)."""
+        if not env.moving:
+            return u
+        return pot.moving_repulsive_fn(params, env, t, options.method)
+
+    def repulsion(x, y, virt=None, n_virt=None, near=None, t=None):
+        """(F_rep,x, F_rep,y) at (x, y) (at time ``t`` with moving discs), with the virtual obstacles if
+        given (over ``near`` if given)."""
         if options.force == "eq22":
-            f_rep = method.closed_form(jnp.stack([x, y]), params, env)
+            f_rep = method.closed_form(jnp.stack([x, y]), params, pot.at_time(env, t) if env.moving else env)
             return f_rep[0], f_rep[1]
+        u_t = u_at(t)
 
         def total(x, y):
-            value = u(x, y, near)[0]
+            value = u_t(x, y, near)[0]
             if u_virtual is not None and virt is not None:
                 value = value + u_virtual(x, y, virt, n_virt)
             return value
@@ -252,9 +263,9 @@ def _force_fns(params: Params, env: Env, options: Options, rules: Rules):
         gx, gy = jax.grad(total, argnums=(0, 1))(x, y)
         return -gx, -gy
 
-    def min_s(x, y, near=None):
+    def min_s(x, y, near=None, t=None):
         """The smallest surface distance of the real obstacles at (x, y) (of those in ``near`` if given)."""
-        return u(x, y, near)[1]
+        return u_at(t)(x, y, near)[1]
 
     with_aux = method.aux and options.aux
 
@@ -277,7 +288,14 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
     window_dist = options.trap_ratio * options.trap_window * params.c
     method = pot.get_method(options.method)
     n_escape = method.escape
-    cull = pot.culls(int(jnp.shape(env.obstacles)[0]), options.obstacle_loop, options.cull_k)
+    cull = pot.culls(int(jnp.shape(env.obstacles)[0]), options.obstacle_loop, options.cull_k) and not env.moving
+    moving = env.moving
+
+    def time_of(steps):
+        """The time at the point after ``steps`` moves (moving discs; else None)."""
+        if not moving:
+            return None
+        return steps.astype(env.obstacles.dtype) * (1.0 if env.dt is None else env.dt)
 
     def choose(x, y, d_trav):
         """The neighbour list at (x, y) and where it was chosen (culled runs; else empty)."""
@@ -294,7 +312,7 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         dtype = start.dtype
         virt, n_virt = jnp.zeros((n_escape, 2), dtype), jnp.zeros((), jnp.int32)
         near, near_at = choose(start[0], start[1], jnp.zeros((), dtype))
-        rx, ry = repulsion(start[0], start[1], virt, n_virt, near if cull else None)
+        rx, ry = repulsion(start[0], start[1], virt, n_virt, near if cull else None, time_of(jnp.zeros((), jnp.int32)))
         n_traj = options.max_steps + 1 if options.record else 0
         n_force = options.max_steps if options.record else 0
         return State(
@@ -321,7 +339,8 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         running = st.status == Status.RUNNING
         fx, fy, v, fynew = forces(x, y, *_unpack(st.rep))
         near = (st.near if listed is None else listed) if cull else None
-        s_min = min_surface(x, y, near)
+        t = time_of(st.steps)
+        s_min = min_surface(x, y, near, t)
         if cull:  # an obstacle off the list is at least the (k+1)-th distance less the way since away
             s_min = jnp.minimum(s_min, st.near_at[1] - (st.d_trav - st.near_at[0]))
         clear = s_min - env.robot_radius
@@ -346,15 +365,20 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
         # clearance (a NaN radius in a traced world; the minimum keeps it) would switch the collision test off.
         # Read from min_clear, not clear: a second reader of clear split the step's fusion (0.7x steps/s)
         finite = jnp.isfinite(x) & jnp.isfinite(y) & jnp.isfinite(fx * fx + fynew * fynew) & ~jnp.isnan(min_clear)
-        status = stop_status(st.steps, dgoal, min_clear, trapped, finite, params, options)
+        # with moving discs a collision on the last move is seen at its end point: it outranks the arrival
+        reach = jnp.where(min_clear <= 0, jnp.inf, dgoal) if moving else dgoal
+        status = stop_status(st.steps, reach, min_clear, trapped, finite, params, options)
         status = jnp.where(running, status, st.status)
         move = status == Status.RUNNING
         hx, hy = rules.heading(fx, fynew)
         length = jnp.minimum(params.c, dgoal) if method.goal_step else params.c
         x_new = jnp.where(move, x + length * hx, x)
         y_new = jnp.where(move, y + length * hy, y)
-        rx, ry = repulsion(x_new, y_new, virt, n_virt, near)  # for the next step (see State)
+        rx, ry = repulsion(x_new, y_new, virt, n_virt, near, time_of(st.steps + 1))  # for the next step (State)
         steps = st.steps + move.astype(jnp.int32)
+        if moving:  # the move against every disc's own move over the step, exactly (read at the next step)
+            swept = pot.swept_clearance(x, y, x_new, y_new, env, t, time_of(st.steps + 1)) - env.robot_radius
+            min_clear = jnp.where(move, jnp.minimum(min_clear, swept), min_clear)
         traj, force_trace = st.traj, st.forces
         if options.record:
             traj = jnp.where(move, traj.at[steps].set(jnp.stack([x_new, y_new])), traj)
@@ -415,9 +439,15 @@ def make_stepper(params: Params, env: Env, options: Options = Options(), rules: 
             forces=force_trace,
         )
 
+    def reforce(st: State) -> State:
+        rx, ry = repulsion(st.x, st.y, st.virt, st.n_virt, st.near if cull else None, time_of(st.steps))
+        return st._replace(rep=_pack(rx, ry))
+
     if not cull:
-        return Stepper(init=init, step=step, finish=finish)
-    return Stepper(init=init, step=step, finish=finish, every=options.cull_every, refresh=refresh, move=move)
+        return Stepper(init=init, step=step, finish=finish, move=move, reforce=reforce)
+    return Stepper(
+        init=init, step=step, finish=finish, every=options.cull_every, refresh=refresh, move=move, reforce=reforce
+    )
 
 
 def is_running(st: State) -> Array:

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from .types import Array, Env, Params
 
 __all__ = [
+    "APPROACH",
     "ESCAPES",
     "GOAL_FADE",
     "METHODS",
@@ -31,6 +32,7 @@ __all__ = [
     "UNROLL_MAX",
     "VIRTUAL_RADIUS",
     "adaptive_gains",
+    "at_time",
     "attractive_potential",
     "culls",
     "get_method",
@@ -40,10 +42,12 @@ __all__ = [
     "iapf_repulsive_potential",
     "iapf_repulsive_terms",
     "listed",
+    "moving_repulsive_fn",
     "listed_sum",
     "nearest",
     "norm2",
     "obstacle_sum",
+    "positions_at",
     "potential",
     "reciprocal",
     "register_method",
@@ -53,10 +57,12 @@ __all__ = [
     "safe_norm",
     "safe_sqrt",
     "surface_distances",
+    "swept_clearance",
     "tapf_potential",
     "tapf_repulsive_potential",
     "tapf_repulsive_terms",
     "unrolls",
+    "velocities_at",
     "virtual_fn",
 ]
 
@@ -110,6 +116,69 @@ def norm2(dx: Array, dy: Array) -> Array:
     size-2 axis is a reduce op that splits XLA:CPU's fusions under a wide vmap.
     """
     return safe_sqrt(dx * dx + dy * dy)
+
+
+def _ramps(env: Env, t: Array) -> tuple[Array, Array]:
+    """(ramps (N, P-1) in [0, 1]: how far t is along each waypoint segment, slopes (N, P-1): d ramp / dt)."""
+    times = jnp.asarray(env.times)
+    t0, t1 = times[:, :-1], times[:, 1:]
+    span = t1 - t0
+    ok = span > 0
+    inv = jnp.where(ok, 1.0 / jnp.where(ok, span, 1.0), 0.0)
+    ramp = jnp.clip((t - t0) * inv, 0.0, 1.0)
+    inside = ok & (t >= t0) & (t < t1)
+    return jnp.where(ok, ramp, (t >= t0).astype(times.dtype)), jnp.where(inside, inv, 0.0)
+
+
+def positions_at(env: Env, t: Array) -> Array:
+    """(N, 2) disc centres at time ``t``: the waypoints' piecewise-linear path (a sum of ramps, held before
+    the first time and after the last) plus ``velocity * t``; ``env.obstacles`` in a static world."""
+    if env.waypoints is not None:
+        w = jnp.asarray(env.waypoints)
+        ramp, _ = _ramps(env, t)
+        p = w[:, 0] + jnp.sum(ramp[..., None] * (w[:, 1:] - w[:, :-1]), axis=1)
+    else:
+        p = jnp.asarray(env.obstacles)
+    if env.velocity is not None:
+        p = p + jnp.asarray(env.velocity) * t
+    return p
+
+
+def velocities_at(env: Env, t: Array) -> Array:
+    """(N, 2) disc velocities at time ``t`` (the slope of the waypoint segment ``t`` is in, plus
+    ``velocity``); zeros in a static world."""
+    v = jnp.zeros_like(jnp.asarray(env.obstacles))
+    if env.waypoints is not None:
+        w = jnp.asarray(env.waypoints)
+        _, slope = _ramps(env, t)
+        v = v + jnp.sum(slope[..., None] * (w[:, 1:] - w[:, :-1]), axis=1)
+    if env.velocity is not None:
+        v = v + jnp.asarray(env.velocity)
+    return v
+
+
+def at_time(env: Env, t: Array) -> Env:
+    """``env`` as a static world of its discs at time ``t`` (the motion fields dropped)."""
+    if not env.moving:
+        return env
+    return env._replace(obstacles=positions_at(env, t), velocity=None, times=None, waypoints=None, dt=None)
+
+
+def swept_clearance(x0: Array, y0: Array, x1: Array, y1: Array, env: Env, t0: Array, t1: Array) -> Array:
+    """The least surface distance between a robot moving from (x0, y0) at ``t0`` to (x1, y1) at ``t1`` and
+    the discs, each moving linearly from its place at ``t0`` to its place at ``t1`` (exact for constant
+    velocities and within a waypoint segment): the distance from the origin to the segment of their
+    relative positions, less the radius; inf without real discs."""
+    o0, o1 = positions_at(env, t0), positions_at(env, t1)
+    ax, ay = x0 - o0[:, 0], y0 - o0[:, 1]
+    dx, dy = (x1 - x0) - (o1[:, 0] - o0[:, 0]), (y1 - y0) - (o1[:, 1] - o0[:, 1])
+    dd = dx * dx + dy * dy
+    ok = dd > 0
+    k = jnp.where(ok, jnp.clip(-(ax * dx + ay * dy) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
+    s = norm2(ax + k * dx, ay + k * dy) - jnp.asarray(env.obstacle_radius)
+    if env.obstacle_mask is not None:
+        s = jnp.where(env.obstacle_mask, s, jnp.inf)
+    return jnp.min(s, initial=jnp.inf)
 
 
 def surface_distances(q: Array, env: Env) -> Array:
@@ -193,6 +262,8 @@ class Method:
         distance ``s`` and its C constants ``c``; ``terms`` must equal
         ``term(s, [x[i] for x in constants(params, env)], params)``. None: a
         culled run gathers through ``terms`` at every step (slower).
+      approach: > 0: velocity-aware among moving discs (:func:`moving_repulsive_fn`): a disc counts
+        nearer by its braking distance v_r^2 / (2 approach), v_r its speed towards the robot; 0: off.
     """
 
     name: str
@@ -204,6 +275,7 @@ class Method:
     escape: int = 0
     constants: Callable[[Params, Env], tuple[Array, ...]] | None = None
     term: Callable[[Array, tuple, Params], Array] | None = None
+    approach: float = 0.0
 
 
 METHODS: dict[str, Method] = {}
@@ -396,6 +468,43 @@ def repulsive_fn(
     return faded
 
 
+def moving_repulsive_fn(params: Params, env: Env, t: Array, method: str = "iapf"):
+    """:func:`repulsive_fn` of the world at time ``t`` (the discs where they are then, eqs 20-21 there).
+
+    A method with ``approach`` > 0 (:class:`Method`) is velocity-aware: a disc moving towards the point
+    counts as nearer by its braking distance v_r^2 / (2 approach), v_r its speed towards the point (Ge
+    and Cui 2002's rho_m(v_ro) with the robot's own velocity left out: the potential stays a function of
+    position and time); the least distance it returns is the true one.
+    """
+    m = get_method(method)
+    env_t = at_time(env, t)
+    if not m.approach:
+        return repulsive_fn(params, env_t, method, "vectorized")
+    term = m.terms(params, env_t)
+    vel = velocities_at(env, t)
+
+    def u(x, y, near=None):
+        obstacles = jnp.asarray(env_t.obstacles)
+        if obstacles.shape[0] == 0:
+            return jnp.zeros((), x.dtype), jnp.asarray(jnp.inf, x.dtype)
+        dx, dy = x - obstacles[:, 0], y - obstacles[:, 1]
+        d = norm2(dx, dy)
+        s = d - jnp.asarray(env_t.obstacle_radius)
+        inv_d = jnp.where(d > 0, 1.0 / jnp.where(d > 0, d, 1.0), 0.0)
+        v_r = jnp.maximum((vel[:, 0] * dx + vel[:, 1] * dy) * inv_d, 0.0)  # towards the point
+        s_eff = s - v_r * v_r / (2.0 * m.approach)
+        terms = term(s_eff, slice(None))
+        if env_t.obstacle_mask is not None:  # padding: no term, no distance
+            terms = safe_mask(env_t.obstacle_mask, lambda z: term(z, slice(None)), s_eff)
+            s = jnp.where(env_t.obstacle_mask, s, jnp.inf)
+        total = jnp.sum(terms)
+        if m.goal_fade:
+            total = goal_fade(x, y, env_t, m.goal_fade) * total
+        return total, jnp.min(s)
+
+    return u
+
+
 # I-APF+'s virtual obstacles: point obstacles with the I-APF term of this radius
 # of influence (the run's eta and m), small beside the paper's r = 4 so that
 # they fill the local minimum they are put in without reshaping the whole field.
@@ -487,5 +596,19 @@ register_method(
         escape=ESCAPES,
         constants=adaptive_gains,
         term=_iapf_term,
+    )
+)
+# Velocity-aware I-APF+ among moving discs (docs/dynamic.md): a disc coming at the robot repels from
+# farther, by its braking distance at this deceleration (distance per time^2, in the unit of the velocities).
+APPROACH = 0.5
+register_method(
+    Method(
+        "iapf_dynamic",
+        _iapf_terms,
+        aux=True,
+        goal_fade=GOAL_FADE,
+        goal_step=True,
+        escape=ESCAPES,
+        approach=APPROACH,
     )
 )

@@ -185,6 +185,11 @@ class Env(NamedTuple):
         all are real. A False entry contributes exactly nothing (no repulsion,
         no clearance), so worlds of different sizes can be padded to one N
         (:func:`~iapf_jax.layout.pad_env`) and batched (:func:`~iapf_jax.layout.stack_envs`).
+      velocity, times, waypoints, dt: moving obstacles (docs/dynamic.md; all None: a static world, the
+        program and bits of before). Disc i is at ``waypoints[i]`` (P, 2) at ``times[i]`` (P,), linear in
+        between and held before the first and after the last, plus ``velocity[i] * t``; ``obstacles`` is
+        where the discs are at t = 0. Time advances by ``dt`` per planner step (the robot's speed is c / dt).
+        Build them with :func:`~iapf_jax.layout.make_env`.
     """
 
     goal: Array
@@ -192,6 +197,15 @@ class Env(NamedTuple):
     obstacle_radius: Array
     robot_radius: Array
     obstacle_mask: Array | None = None
+    velocity: Array | None = None  # (N, 2)
+    times: Array | None = None  # (N, P)
+    waypoints: Array | None = None  # (N, P, 2)
+    dt: Array | None = None  # ()
+
+    @property
+    def moving(self) -> bool:
+        """Whether any field of moving obstacles is set (static: the program of a static world)."""
+        return self.velocity is not None or self.waypoints is not None
 
 
 def check_params(params: Params, batch: int | None = None) -> None:
@@ -260,9 +274,11 @@ class Options:
         (a neighbour list; the farther ones' terms are dropped, an error
         measured in docs/any-map.md, "The obstacle cull"), and its clearance is
         the least of theirs and a bound on the others' (the (k+1)-th distance
-        at the choice less the way since), so no collision is missed; with at
-        most ``cull_k`` obstacles it is ``"auto"``. The paper's method keeps
-        the full sum unless asked.
+        at the choice less the way since), so no collision is missed, but a
+        run whose bound reaches 0 stops COLLIDED though no disc may be hit:
+        keep ``cull_every * c`` below the (k+1)-th distance (the portfolio's
+        c <= 0.2 and 8 moves: 1.6). With at most ``cull_k`` obstacles it is
+        ``"auto"``. The paper's method keeps the full sum unless asked.
       cull_k, cull_every: the neighbour list of ``obstacle_loop="culled"``.
       loop: the loop kind (same status, steps and metrics; a transform trade-off):
         ``"while"``: ``lax.while_loop``, stops at the outcome; jit, vmap and

@@ -10,6 +10,8 @@ import iapf_jax as ia
 FIELDS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final")
 OPTS = ia.Options(max_steps=5000)
 
+MOTION = ("velocity", "times", "waypoints", "dt")  # the Env fields of moving discs (None when static)
+
 
 def _same(a, b):
     for k in FIELDS:
@@ -112,11 +114,17 @@ def test_host_padding_and_stacking_equal_the_traced_path():
     traced = jax.jit(lambda es: ia.stack_envs(es, 9))(envs)
     for f in ia.Env._fields:
         a, b = getattr(eager, f), getattr(traced, f)
+        if f in MOTION:  # static worlds: no fields of moving discs, on either path
+            assert a is None and b is None, f
+            continue
         assert isinstance(a, jax.Array) and a.dtype == b.dtype and a.weak_type == b.weak_type, f
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f)
     one = ia.pad_env(envs[0], 5)
     one_traced = jax.jit(lambda e: ia.pad_env(e, 5))(envs[0])
     for f in ia.Env._fields:
         a, b = getattr(one, f), getattr(one_traced, f)
+        if f in MOTION:
+            assert a is None and b is None, f
+            continue
         assert isinstance(a, jax.Array) and a.dtype == b.dtype, f
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=f)

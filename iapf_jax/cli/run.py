@@ -102,6 +102,9 @@ def main(args) -> int:
     if args.margin is not None and not (math.isfinite(args.margin) and args.margin >= 0):
         raise UsageError(f"--margin must be a finite number >= 0, got {args.margin}")
     problems = [load_config(p, dtype_of(args.precision), gains=not best) for p in args.configs]
+    moving = [str(path) for path, prob in zip(args.configs, problems) if prob.env.moving]
+    if best and moving:
+        raise UsageError(f"--planner best: plans static worlds only; {moving[0]} has moving discs (docs/dynamic.md)")
     with_gains = [p for p in args.configs if best and given_gains(p)]
     if with_gains:  # never silently ignored
         which = with_gains[0] if len(with_gains) == 1 else f"{len(with_gains)} of the configs"

@@ -19,6 +19,13 @@ The format (``configs/paper/e1.toml`` is an example)::
     tol = 0.01
     max_steps = 5000
 
+    [[env.moving]]     # optional, any number: a moving disc (docs/dynamic.md)
+    position = [5.0, 0.0]
+    radius = 0.5
+    velocity = [0.0, 0.1]   # or times = [...] and waypoints = [[x, y], ...]
+
+    [params]           # with moving discs: dt = 1.0, the time of one step
+
     [world]            # optional, not read by the planner: what a generated
     family = "u_trap"  # world was drawn from and its shortest path
                        # (see iapf_jax.io.suite)
@@ -59,9 +66,12 @@ class ConfigError(ValueError):
 
 
 _ENV_REQUIRED = ("start", "goal", "obstacles")
-_ENV_OPTIONAL = ("robot_radius",)
+_ENV_OPTIONAL = ("robot_radius", "moving")
 _PARAMS_REQUIRED = ("xi", "eta", "r", "m", "n_aux", "c", "tol", "max_steps")
 _PARAMS_OPTIONAL = {"n_adapt": 1.0}
+# [params] keys that are not gains: the time step of moving discs (docs/dynamic.md)
+_PARAMS_WORLD = ("dt",)
+_MOVING_KEYS = ("position", "radius", "velocity", "times", "waypoints")
 
 
 def _short(value: Any) -> str:
@@ -167,10 +177,14 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
             raise ConfigError(f"{src}: {name}: expected a table, got {type(t).__name__}")
     _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
     if gains:
-        _check_keys(src, "params", par_t, _PARAMS_REQUIRED, _PARAMS_OPTIONAL)
+        _check_keys(src, "params", par_t, _PARAMS_REQUIRED, tuple(_PARAMS_OPTIONAL) + _PARAMS_WORLD)
     else:
-        _check_keys(src, "params", par_t, (), _PARAMS_REQUIRED + tuple(_PARAMS_OPTIONAL))
+        _check_keys(src, "params", par_t, (), _PARAMS_REQUIRED + tuple(_PARAMS_OPTIONAL) + _PARAMS_WORLD)
         par_t = {**Params()._asdict(), **BEST_DEFAULTS, **par_t}
+    par_t = dict(par_t)
+    dt = par_t.pop("dt", None)
+    if dt is not None and "moving" not in env_t:
+        raise ConfigError(f"{src}: params.dt: the time step of moving discs; this world has no [[env.moving]]")
 
     start = _vector(src, "env.start", env_t["start"], (2,), dtype)
     goal = _vector(src, "env.goal", env_t["goal"], (2,), dtype)
@@ -204,11 +218,87 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
             raise ConfigError(f"{src}: params.{k}: {why.removeprefix(k + ' ')}")
 
     params = Params(**{k: jnp.asarray(v, dtype) for k, v in vals.items()})
-    env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
+    if "moving" in env_t:
+        env = _moving_env(src, env_t["moving"], goal, centres, radii, robot_radius, dt, dtype)
+    else:
+        env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
     check_start(start, env, src)
     check_goal(env, src)
     name = Path(source).stem if source != "<config>" else "config"
     return Problem(start=jnp.asarray(start, dtype), params=params, env=env, name=name, max_steps=max_steps)
+
+
+def _moving_env(src, moving, goal, centres, radii, robot_radius, dt, dtype) -> Env:
+    """The Env of a config with ``[[env.moving]]`` discs (after the static ``obstacles``), checked."""
+    if not isinstance(moving, list) or not all(isinstance(m, Mapping) for m in moving):
+        raise ConfigError(f"{src}: env.moving: expected [[env.moving]] tables, got {_short(moving)}")
+    step = 1.0 if dt is None else _number(src, "params.dt", dt, dtype)
+    if not step > 0:
+        raise ConfigError(f"{src}: params.dt: must be > 0, got {step}")
+    n_static = len(centres)
+    pos, rad, vel, paths = [], [], [], []
+    for i, m in enumerate(moving):
+        key = f"env.moving[{i}]"
+        _check_keys(src, key, m, ("position",), _MOVING_KEYS[1:])
+        p = _vector(src, f"{key}.position", m["position"], (2,), dtype)
+        r = _number(src, f"{key}.radius", m.get("radius", 0.0), dtype)
+        if r < 0:
+            raise ConfigError(f"{src}: {key}.radius: must be >= 0, got {r}")
+        has_v, has_w = "velocity" in m, "times" in m or "waypoints" in m
+        if has_v == has_w:
+            raise ConfigError(f"{src}: {key}: give either velocity or times and waypoints")
+        v, path = [0.0, 0.0], [(0.0, p)]
+        if has_v:
+            v = _vector(src, f"{key}.velocity", m["velocity"], (2,), dtype)
+        else:
+            if "times" not in m or "waypoints" not in m:
+                raise ConfigError(f"{src}: {key}: times and waypoints go together")
+            ts, ws = m["times"], m["waypoints"]
+            if not isinstance(ts, list) or not ts:
+                raise ConfigError(f"{src}: {key}.times: expected a list of times, got {_short(ts)}")
+            if not isinstance(ws, list) or len(ws) != len(ts):
+                raise ConfigError(f"{src}: {key}.waypoints: expected {len(ts)} [x, y] points (one per time)")
+            ts = [_number(src, f"{key}.times[{j}]", t, dtype) for j, t in enumerate(ts)]
+            ws = [_vector(src, f"{key}.waypoints[{j}]", w, (2,), dtype) for j, w in enumerate(ws)]
+            if ts[0] < 0:
+                raise ConfigError(f"{src}: {key}.times[0]: must be >= 0 (the disc is at position at t = 0)")
+            for j in range(1, len(ts)):
+                if not ts[j] > ts[j - 1]:
+                    raise ConfigError(f"{src}: {key}.times[{j}]: times must increase, got {ts[j - 1]} then {ts[j]}")
+            if ts[0] == 0 and ws[0] != p:
+                raise ConfigError(f"{src}: {key}.waypoints[0]: at t = 0 the disc is at position {p}, got {ws[0]}")
+            path = ([] if ts[0] == 0 else [(0.0, p)]) + list(zip(ts, ws))
+        pos.append(p)
+        rad.append(r)
+        vel.append(v)
+        paths.append(path)
+    n = n_static + len(moving)
+    all_pos = np.concatenate([np.asarray(centres, float).reshape(-1, 2), np.asarray(pos, float).reshape(-1, 2)])
+    all_rad = np.concatenate([np.asarray(radii, float), np.asarray(rad, float)])
+    velocity = np.concatenate([np.zeros((n_static, 2)), np.asarray(vel, float).reshape(-1, 2)])
+    times = waypoints = None
+    n_pts = max((len(pth) for pth in paths), default=1)
+    if n_pts > 1:  # piecewise-linear discs: every disc gets P points (the last held, later times)
+        times, waypoints = np.zeros((n, n_pts)), np.zeros((n, n_pts, 2))
+        for i in range(n):
+            pth = paths[i - n_static] if i >= n_static else [(0.0, all_pos[i].tolist())]
+            t = [q[0] for q in pth]
+            times[i] = t + [t[-1] + 1.0 + j for j in range(n_pts - len(pth))]
+            waypoints[i] = [q[1] for q in pth] + [pth[-1][1]] * (n_pts - len(pth))
+    try:
+        return make_env(
+            goal,
+            all_pos,
+            all_rad,
+            robot_radius,
+            dtype=dtype,
+            velocity=velocity if (np.any(velocity) or times is None) else None,
+            times=times,
+            waypoints=waypoints,
+            dt=step,
+        )
+    except ValueError as err:
+        raise ConfigError(f"{src}: env.moving: {err}") from None
 
 
 def load_config(path: str | Path, dtype=None, gains: bool = True) -> Problem:
@@ -242,20 +332,46 @@ def given_gains(path: str | Path) -> list[str]:
 def dump_config(problem: Problem) -> str:
     """The TOML text of a :class:`Problem` (inverse of :func:`load_config`)."""
     env = problem.env
-    obs = []
-    for (x, y), rad in zip(np.asarray(env.obstacles).tolist(), np.asarray(env.obstacle_radius).tolist()):
-        obs.append(f"[{x!r}, {y!r}]" if rad == 0 else f"[{x!r}, {y!r}, {rad!r}]")
     fl = lambda v: repr(float(v))  # noqa: E731
+    pair = lambda p: f"[{fl(p[0])}, {fl(p[1])}]"  # noqa: E731
+    centres, radii = np.asarray(env.obstacles, float), np.asarray(env.obstacle_radius, float)
+    moving_lines: list[str] = []
+    static = np.ones(len(centres), bool)
+    if env.moving:  # each moving disc as an [[env.moving]] table, the static ones in obstacles
+        vel = np.zeros_like(centres) if env.velocity is None else np.asarray(env.velocity, float)
+        ts = None if env.times is None else np.asarray(env.times, float)
+        ws = None if env.waypoints is None else np.asarray(env.waypoints, float)
+        for i in range(len(centres)):
+            path = ws is not None and bool(np.any(ws[i] != ws[i, :1]))
+            if path and np.any(vel[i]):
+                raise ConfigError(f"disc {i} has both a velocity and waypoints: a config gives one of them")
+            if not path and not np.any(vel[i]):
+                continue
+            static[i] = False
+            table = ["", "[[env.moving]]", f"position = {pair(centres[i])}", f"radius = {fl(radii[i])}"]
+            if path:
+                assert ts is not None and ws is not None
+                first = 1 if ts[i, 0] == 0 else 0  # the point at t = 0 is the position
+                table.append(f"times = [{', '.join(fl(t) for t in ts[i, first:])}]")
+                table.append(f"waypoints = [{', '.join(pair(w) for w in ws[i, first:])}]")
+            else:
+                table.append(f"velocity = {pair(vel[i])}")
+            moving_lines += table
+    obs = []
+    for (x, y), rad in zip(centres[static].tolist(), radii[static].tolist()):
+        obs.append(f"[{x!r}, {y!r}]" if rad == 0 else f"[{x!r}, {y!r}, {rad!r}]")
     lines = [
         "[env]",
         f"start = [{fl(problem.start[0])}, {fl(problem.start[1])}]",
         f"goal = [{fl(env.goal[0])}, {fl(env.goal[1])}]",
         f"obstacles = [{', '.join(obs)}]",
         f"robot_radius = {fl(env.robot_radius)}",
+        *moving_lines,
         "",
         "[params]",
         *(f"{k} = {fl(getattr(problem.params, k))}" for k in Params._fields),
         f"max_steps = {problem.max_steps}",
+        *([f"dt = {fl(1.0 if env.dt is None else env.dt)}"] if env.moving else []),
         "",
     ]
     return "\n".join(lines)

@@ -112,6 +112,8 @@ def _check_world_inputs(w: int, env, gains, tol, settings) -> None:
     arrays, ``tol`` () or (W,), and ``settings`` a PortfolioOptions."""
     if not isinstance(env, Env):
         raise ValueError(f"plan_portfolio: env must be an Env (make_env / stack_envs), got {type(env).__name__}")
+    if env.moving:
+        raise ValueError("plan_portfolio: plans static worlds only; this one has moving discs (docs/dynamic.md)")
     if not isinstance(settings, PortfolioOptions):
         raise ValueError(f"plan_portfolio: settings must be a PortfolioOptions, got {type(settings).__name__}")
     if np.ndim(env.obstacles) == 3 and np.shape(env.obstacles)[0] != w:

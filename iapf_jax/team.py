@@ -1,0 +1,246 @@
+"""Teams of robots: R robots in one world, each a disc the others avoid, all stepping at once.
+
+:func:`plan_team` runs one team on a bounded loop: at every step each robot
+(``vmap`` over robots) takes one move of the one-robot step rule
+(:func:`iapf_jax.planner.make_stepper`) in the world as it is then - the
+world's discs where they are at that time plus the other robots as discs of
+their radii (the robot's own radius is its ``robot_radius``) - and then every
+move is checked exactly against every disc's and every other robot's own move
+over the step (relative motion, :func:`iapf_jax.potentials.swept_clearance`).
+A robot that reached its goal stays there, a disc for the others. The team's
+status: REACHED when every robot reached its goal, COLLIDED at the first
+contact (robot-robot or robot-disc), TRAPPED at a deadlock (over
+``Options.trap_window`` steps no running robot got farther than
+``trap_ratio * trap_window * c`` from where it was) or when every robot left
+has stopped trapped, MAX_STEPS, INVALID. docs/dynamic.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import potentials as pot
+from .layout import check_env
+from .planner import State, as_start, make_stepper
+from .types import Array, Env, Options, Params, Result, Status, check_params
+
+__all__ = ["Team", "TeamResult", "make_team", "plan_team"]
+
+
+class Team(NamedTuple):
+    """The robots of a team (a pytree).
+
+    Attributes:
+      starts: (R, 2) start points.
+      goals: (R, 2) goals.
+      radii: (R,) robot radii.
+    """
+
+    starts: Array
+    goals: Array
+    radii: Array
+
+
+class TeamResult(NamedTuple):
+    """A team run's outcome.
+
+    Attributes:
+      status: () int32 team :class:`Status` (see the module).
+      robots: the per-robot :class:`Result` (leaves (R, ...)); a robot still on its way when the team
+        stopped says RUNNING.
+      steps: () int32 team steps taken.
+      min_separation: () the least surface gap between two robots over the run (swept, exact; inf for
+        one robot).
+      trajectory: (max_steps + 1, R, 2) positions with ``options.record`` (padded with the last), else None.
+    """
+
+    status: Array
+    robots: Result
+    steps: Array
+    min_separation: Array
+    trajectory: Array | None = None
+
+
+def make_team(starts, goals, radii=0.0, env: Env | None = None, dtype=None) -> Team:
+    """A checked :class:`Team`: R >= 1 robots, finite, none overlapping another (or a disc of ``env`` at
+    t = 0, if given); ``radii`` one for all or (R,). ValueError naming the argument."""
+    dtype = dtype or jnp.zeros(()).dtype
+    s, g = np.asarray(starts, float), np.asarray(goals, float)
+    if s.ndim != 2 or s.shape[1] != 2 or s.shape[0] < 1:
+        raise ValueError(f"make_team: starts must have shape (R, 2) with R >= 1 robots, got {s.shape}")
+    if g.shape != s.shape:
+        raise ValueError(f"make_team: goals must have the starts' shape {s.shape}, got {g.shape}")
+    r = np.broadcast_to(np.asarray(radii, float), (s.shape[0],)) if np.ndim(radii) == 0 else np.asarray(radii, float)
+    if r.shape != (s.shape[0],):
+        raise ValueError(f"make_team: radii must be one number or ({s.shape[0]},), got {r.shape}")
+    for name, x in (("starts", s), ("goals", g), ("radii", r)):
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"make_team: {name} must be finite, got {x.tolist()}")
+    if np.any(r < 0):
+        raise ValueError(f"make_team: radii must be >= 0, got {r.tolist()}")
+    gap = np.hypot(*(s[:, None] - s[None]).transpose(2, 0, 1)) - r[:, None] - r[None]
+    np.fill_diagonal(gap, np.inf)
+    if np.any(gap <= 0):
+        i, j = np.unravel_index(int(np.argmin(gap)), gap.shape)
+        raise ValueError(f"make_team: robots {i} and {j} overlap at their starts ({s[i].tolist()}, {s[j].tolist()})")
+    if env is not None and np.shape(env.obstacles)[0]:
+        clear = np.hypot(*(s[:, None] - np.asarray(env.obstacles, float)[None]).transpose(2, 0, 1))
+        clear = clear - np.asarray(env.obstacle_radius, float)[None] - r[:, None]
+        if env.obstacle_mask is not None:
+            clear = np.where(np.asarray(env.obstacle_mask)[None], clear, np.inf)
+        if np.any(clear <= 0):
+            i, k = np.unravel_index(int(np.argmin(clear)), clear.shape)
+            raise ValueError(f"make_team: robot {i} starts inside obstacle {k} ({s[i].tolist()})")
+    return Team(jnp.asarray(s, dtype), jnp.asarray(g, dtype), jnp.asarray(r, dtype))
+
+
+def _world_of(env_t: Env, team: Team, positions: Array, r: Array) -> Env:
+    """The static world robot ``r`` sees: ``env_t``'s discs and the other robots as discs of their radii."""
+    n = env_t.obstacles.shape[0]
+    radius = jnp.broadcast_to(jnp.asarray(env_t.obstacle_radius, positions.dtype), (n,))
+    mask = jnp.ones((n,), bool) if env_t.obstacle_mask is None else env_t.obstacle_mask
+    others = jnp.arange(positions.shape[0], dtype=jnp.int32) != r
+    return Env(
+        goal=team.goals[r],
+        obstacles=jnp.concatenate([jnp.asarray(env_t.obstacles, positions.dtype), positions]),
+        obstacle_radius=jnp.concatenate([radius, team.radii]),
+        robot_radius=team.radii[r],
+        obstacle_mask=jnp.concatenate([mask, others]),
+    )
+
+
+def _pair_gaps(p0: Array, p1: Array, radii: Array) -> Array:
+    """(R, R) least surface gap of every two robots over their moves p0 -> p1 (inf on the diagonal)."""
+    a = p0[:, None] - p0[None]
+    d = (p1 - p0)[:, None] - (p1 - p0)[None]
+    dd = jnp.sum(d * d, axis=-1)
+    ok = dd > 0
+    k = jnp.where(ok, jnp.clip(-jnp.sum(a * d, axis=-1) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
+    rel = a + k[..., None] * d
+    gap = pot.norm2(rel[..., 0], rel[..., 1]) - radii[:, None] - radii[None]
+    return jnp.where(jnp.eye(p0.shape[0], dtype=bool), jnp.inf, gap)
+
+
+class _TeamState(NamedTuple):
+    robots: State  # leaves (R, ...)
+    steps: Array  # () int32
+    status: Array  # () int32
+    anchor: Array  # (R, 2) positions at the last deadlock check
+    min_sep: Array  # ()
+    traj: Array  # (max_steps + 1, R, 2) or (0, R, 2)
+
+
+def plan_team(team: Team, params: Params, env: Env, options: Options = Options()) -> TeamResult:
+    """Plans a team in ``env`` (static or moving discs, :func:`~iapf_jax.layout.make_env`); one gain set
+    ``params`` for every robot. ``options.record`` keeps the positions; the robots' own ``max_steps``,
+    trap window and method are ``options``'. Compiled per (R, N, dtype, options); ``vmap`` it over teams.
+    """
+    if not isinstance(team, Team):
+        raise ValueError(f"plan_team: team must be a Team (make_team), got {type(team).__name__}")
+    check_params(params)
+    check_env(env)
+    as_start(team.starts[0])
+    return _plan_team(team, params, env, options)
+
+
+@functools.partial(jax.jit, static_argnames="options")
+def _plan_team(team: Team, params: Params, env: Env, options: Options) -> TeamResult:
+    dtype = team.starts.dtype
+    params = Params(*(jnp.asarray(x, dtype) for x in params))
+    env = jax.tree.map(
+        lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, env
+    )
+    team = Team(*(jnp.asarray(x, dtype) for x in team))
+    n_robots = team.starts.shape[0]
+    robot_opts = dataclasses.replace(options, record=False, obstacle_loop="vectorized")
+    dt = (jnp.asarray(1.0, dtype) if env.dt is None else env.dt) if env.moving else None
+    window_dist = options.trap_ratio * options.trap_window * params.c
+    ids = jnp.arange(n_robots, dtype=jnp.int32)
+
+    def world_at(steps):
+        return pot.at_time(env, steps.astype(dtype) * dt) if env.moving else env
+
+    def stepper_of(env_t, positions, r):
+        return make_stepper(params, _world_of(env_t, team, positions, r), robot_opts)
+
+    env0 = world_at(jnp.zeros((), jnp.int32))
+    robots0 = jax.vmap(lambda s, r: stepper_of(env0, team.starts, r).init(s))(team.starts, ids)
+    n_traj = options.max_steps + 1 if options.record else 0
+    st0 = _TeamState(
+        robots=robots0,
+        steps=jnp.zeros((), jnp.int32),
+        status=jnp.asarray(Status.RUNNING, jnp.int32),
+        anchor=team.starts,
+        min_sep=jnp.min(_pair_gaps(team.starts, team.starts, team.radii)),
+        traj=jnp.zeros((n_traj, n_robots, 2), dtype).at[:1].set(team.starts[None])
+        if n_traj
+        else jnp.zeros((0, n_robots, 2), dtype),
+    )
+
+    def body(ts: _TeamState) -> _TeamState:
+        p0 = jnp.stack([ts.robots.x, ts.robots.y], axis=-1)
+        env_t = world_at(ts.steps)
+
+        def one(st, r):
+            stp = stepper_of(env_t, p0, r)
+            return stp.move(stp.reforce(st))
+
+        robots = jax.vmap(one)(ts.robots, ids)
+        p1 = jnp.stack([robots.x, robots.y], axis=-1)
+        gaps = _pair_gaps(p0, p1, team.radii)
+        robot_gap = jnp.min(gaps, axis=1)
+        if env.moving or env.obstacles.shape[0]:  # every move against the discs' own moves over the step
+            step = dt if dt is not None else jnp.zeros((), dtype)  # a static world: the discs stay at t = 0
+            t0, t1 = ts.steps.astype(dtype) * step, (ts.steps + 1).astype(dtype) * step
+            disc_gap = jax.vmap(lambda a, b, rad: pot.swept_clearance(a[0], a[1], b[0], b[1], env, t0, t1) - rad)(
+                p0, p1, team.radii
+            )
+        else:
+            disc_gap = jnp.full((n_robots,), jnp.inf, dtype)
+        hit = (robot_gap <= 0) | (disc_gap <= 0)
+        status = jnp.where(hit, jnp.int32(Status.COLLIDED), robots.status)
+        min_clear = jnp.minimum(robots.min_clear, jnp.minimum(robot_gap, disc_gap))
+        robots = robots._replace(status=status, min_clear=min_clear)
+        steps = ts.steps + 1
+        check = steps % options.trap_window == 0
+        running = status == Status.RUNNING
+        far = pot.norm2(p1[:, 0] - ts.anchor[:, 0], p1[:, 1] - ts.anchor[:, 1]) >= window_dist
+        deadlock = check & jnp.any(running) & ~jnp.any(running & far)
+        team_status = jnp.int32(Status.RUNNING)
+        stopped = ~jnp.any(running)
+        trapped = jnp.any(status == Status.TRAPPED)
+        for cond, code in (
+            (steps >= options.max_steps, Status.MAX_STEPS),
+            (stopped, jnp.where(trapped, jnp.int32(Status.TRAPPED), jnp.int32(Status.MAX_STEPS))),
+            (deadlock, Status.TRAPPED),
+            (jnp.all(status == Status.REACHED), Status.REACHED),
+            (jnp.any(status == Status.COLLIDED), Status.COLLIDED),
+            (jnp.any(status == Status.INVALID), Status.INVALID),
+        ):
+            team_status = jnp.where(cond, jnp.asarray(code, jnp.int32), team_status)
+        traj = ts.traj
+        if n_traj:
+            traj = traj.at[steps].set(p1)
+        return _TeamState(
+            robots=robots,
+            steps=steps,
+            status=team_status,
+            anchor=jnp.where(check, p1, ts.anchor),
+            min_sep=jnp.minimum(ts.min_sep, jnp.min(gaps)),
+            traj=traj,
+        )
+
+    out = jax.lax.while_loop(lambda ts: ts.status == Status.RUNNING, body, st0)
+    res = jax.vmap(lambda st, r: stepper_of(env0, team.starts, r).finish(st))(out.robots, ids)
+    traj = None
+    if n_traj:
+        idx = jnp.arange(n_traj, dtype=jnp.int32)[:, None, None]
+        last = jnp.stack([out.robots.x, out.robots.y], axis=-1)
+        traj = jnp.where(idx <= out.steps, out.traj, last[None])
+    return TeamResult(status=out.status, robots=res, steps=out.steps, min_separation=out.min_sep, trajectory=traj)
