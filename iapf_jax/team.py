@@ -2,17 +2,21 @@
 
 :func:`plan_team` runs one team on a bounded loop: at every step each robot
 (``vmap`` over robots) takes one move of the one-robot step rule
-(:func:`iapf_jax.planner.make_stepper`) in the world as it is then - the
-world's discs where they are at that time plus the other robots as discs of
-their radii (the robot's own radius is its ``robot_radius``) - and then every
-move is checked exactly against every disc's and every other robot's own move
-over the step (relative motion, :func:`iapf_jax.potentials.swept_clearance`).
-A robot that reached its goal stays there, a disc for the others. The team's
-status: REACHED when every robot reached its goal, COLLIDED at the first
-contact (robot-robot or robot-disc), TRAPPED at a deadlock (over
-``Options.trap_window`` steps no running robot got farther than
-``trap_ratio * trap_window * c`` from where it was) or when every robot left
-has stopped trapped, MAX_STEPS, INVALID. docs/dynamic.md.
+(:func:`iapf_jax.planner.make_stepper`) in the world as it is then: the
+world's discs where they are at that time, and the other robots as discs of
+their radii plus ``reach`` (default 2 c: its own move and theirs in the same
+step; with one c, robots of an 8-robot swap touched). A robot whose move
+would touch another robot's waits that step instead (a fixed-length step
+cannot slow down: without it, 16-robot swaps touched in 44% of the worlds).
+Then every move is checked exactly against every disc's and every other
+robot's own move over the step (relative motion,
+:func:`iapf_jax.potentials.swept_clearance`). A robot that reached its goal
+stays there, a disc for the others. The team's status: REACHED when every
+robot reached its goal, COLLIDED at the first contact (robot-robot or
+robot-disc), TRAPPED at a deadlock (over ``Options.trap_window`` steps no
+running robot got farther than ``trap_ratio * trap_window * c`` from where it
+was) or when every robot left has stopped trapped, MAX_STEPS, INVALID.
+docs/dynamic.md.
 """
 
 from __future__ import annotations
@@ -100,8 +104,10 @@ def make_team(starts, goals, radii=0.0, env: Env | None = None, dtype=None) -> T
     return Team(jnp.asarray(s, dtype), jnp.asarray(g, dtype), jnp.asarray(r, dtype))
 
 
-def _world_of(env_t: Env, team: Team, positions: Array, r: Array) -> Env:
-    """The static world robot ``r`` sees: ``env_t``'s discs and the other robots as discs of their radii."""
+def _world_of(env_t: Env, team: Team, positions: Array, r: Array, reach: Array) -> Env:
+    """The static world robot ``r`` sees: ``env_t``'s discs and the other robots as discs of their radii
+    plus ``reach`` (the robot's and the other's moves in one step: 2 c). Its robot
+    radius is -inf: the one-robot clearance test is off, the team's swept test (true radii) decides."""
     n = env_t.obstacles.shape[0]
     radius = jnp.broadcast_to(jnp.asarray(env_t.obstacle_radius, positions.dtype), (n,))
     mask = jnp.ones((n,), bool) if env_t.obstacle_mask is None else env_t.obstacle_mask
@@ -109,8 +115,8 @@ def _world_of(env_t: Env, team: Team, positions: Array, r: Array) -> Env:
     return Env(
         goal=team.goals[r],
         obstacles=jnp.concatenate([jnp.asarray(env_t.obstacles, positions.dtype), positions]),
-        obstacle_radius=jnp.concatenate([radius, team.radii]),
-        robot_radius=team.radii[r],
+        obstacle_radius=jnp.concatenate([radius, team.radii + reach]),
+        robot_radius=jnp.asarray(-jnp.inf, positions.dtype),
         obstacle_mask=jnp.concatenate([mask, others]),
     )
 
@@ -136,27 +142,30 @@ class _TeamState(NamedTuple):
     traj: Array  # (max_steps + 1, R, 2) or (0, R, 2)
 
 
-def plan_team(team: Team, params: Params, env: Env, options: Options = Options()) -> TeamResult:
+def plan_team(team: Team, params: Params, env: Env, options: Options = Options(), reach=None) -> TeamResult:
     """Plans a team in ``env`` (static or moving discs, :func:`~iapf_jax.layout.make_env`); one gain set
     ``params`` for every robot. ``options.record`` keeps the positions; the robots' own ``max_steps``,
-    trap window and method are ``options``'. Compiled per (R, N, dtype, options); ``vmap`` it over teams.
+    trap window and method are ``options``'. ``reach``: how much larger than its radius a robot looks to
+    the others (None: 2 c, its move and theirs in one step). Compiled per (R, N, dtype, options); ``vmap``
+    it over teams.
     """
     if not isinstance(team, Team):
         raise ValueError(f"plan_team: team must be a Team (make_team), got {type(team).__name__}")
     check_params(params)
     check_env(env)
     as_start(team.starts[0])
-    return _plan_team(team, params, env, options)
+    return _plan_team(team, params, env, options, 2.0 * params.c if reach is None else reach)
 
 
 @functools.partial(jax.jit, static_argnames="options")
-def _plan_team(team: Team, params: Params, env: Env, options: Options) -> TeamResult:
+def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) -> TeamResult:
     dtype = team.starts.dtype
     params = Params(*(jnp.asarray(x, dtype) for x in params))
     env = jax.tree.map(
         lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, env
     )
     team = Team(*(jnp.asarray(x, dtype) for x in team))
+    reach = jnp.asarray(reach, dtype)
     n_robots = team.starts.shape[0]
     robot_opts = dataclasses.replace(options, record=False, obstacle_loop="vectorized")
     dt = (jnp.asarray(1.0, dtype) if env.dt is None else env.dt) if env.moving else None
@@ -167,7 +176,7 @@ def _plan_team(team: Team, params: Params, env: Env, options: Options) -> TeamRe
         return pot.at_time(env, steps.astype(dtype) * dt) if env.moving else env
 
     def stepper_of(env_t, positions, r):
-        return make_stepper(params, _world_of(env_t, team, positions, r), robot_opts)
+        return make_stepper(params, _world_of(env_t, team, positions, r, reach), robot_opts)
 
     env0 = world_at(jnp.zeros((), jnp.int32))
     robots0 = jax.vmap(lambda s, r: stepper_of(env0, team.starts, r).init(s))(team.starts, ids)
@@ -192,6 +201,13 @@ def _plan_team(team: Team, params: Params, env: Env, options: Options) -> TeamRe
             return stp.move(stp.reforce(st))
 
         robots = jax.vmap(one)(ts.robots, ids)
+        p1 = jnp.stack([robots.x, robots.y], axis=-1)
+        # a fixed-length step cannot slow down: a robot whose move would touch another's waits this step
+        # instead (its state as it was), once; the moves are then checked again, and a contact left is one
+        wait = jnp.min(_pair_gaps(p0, p1, team.radii), axis=1) <= 0
+        robots = jax.tree.map(
+            lambda new, old: jnp.where(wait.reshape((-1,) + (1,) * (new.ndim - 1)), old, new), robots, ts.robots
+        )
         p1 = jnp.stack([robots.x, robots.y], axis=-1)
         gaps = _pair_gaps(p0, p1, team.radii)
         robot_gap = jnp.min(gaps, axis=1)

@@ -44,13 +44,22 @@ def test_a_swap_on_a_circle_reaches_without_contact():
     assert float(res.min_separation) <= gap + 1e-12  # the swept separation is the least, not above
 
 
-def test_robots_that_ignore_each_other_collide_and_the_team_says_so():
+def test_robots_that_ignore_each_other_wait_instead_of_touching():
+    """No repulsion (eta 0), head on: each would step into the other, so both wait; a deadlock, no contact."""
     team = make_team([[0.0, 5.0], [10.0, 5.0]], [[10.0, 5.0], [0.0, 5.0]], 0.2, dtype=F64)
     env = make_env([0.0, 0.0], np.zeros((0, 2)), dtype=F64)
     res = plan_team(team, P._replace(eta=0.0), env, OPTS)
+    assert int(res.status) == Status.TRAPPED and float(res.min_separation) > 0
+    traj = np.asarray(res.trajectory)[: int(res.steps) + 1]
+    assert _exact_gaps(traj, np.asarray(team.radii)) > 0
+
+
+def test_a_robot_that_ignores_a_moving_disc_collides_and_the_team_says_so():
+    env = make_env([0.0, 0.0], [[5.05, -45.5]], [0.05], velocity=[[0.0, 1.0]], dtype=F64)
+    team = make_team([[0.0, 5.0], [0.0, 8.0]], [[10.0, 5.0], [10.0, 8.0]], 0.0, env=env, dtype=F64)
+    res = plan_team(team, P._replace(eta=0.0), env, OPTS)
     assert int(res.status) == Status.COLLIDED
-    assert np.all(np.asarray(res.robots.status) == Status.COLLIDED)
-    assert float(res.min_separation) <= 0
+    assert int(res.robots.status[0]) == Status.COLLIDED and float(res.robots.min_clearance[0]) <= 0
 
 
 def test_one_robot_team_is_the_single_robot_run_in_the_same_world():
