@@ -601,14 +601,4 @@ register_method(
 # Velocity-aware I-APF+ among moving discs (docs/dynamic.md): a disc coming at the robot repels from
 # farther, by its braking distance at this deceleration (distance per time^2, in the unit of the velocities).
 APPROACH = 0.5
-register_method(
-    Method(
-        "iapf_dynamic",
-        _iapf_terms,
-        aux=True,
-        goal_fade=GOAL_FADE,
-        goal_step=True,
-        escape=ESCAPES,
-        approach=APPROACH,
-    )
-)
+register_method(dataclasses.replace(METHODS["iapf_plus"], name="iapf_dynamic", approach=APPROACH))
