@@ -95,8 +95,7 @@ def make_env(
       velocity: moving discs (docs/dynamic.md): (N, 2) a constant velocity per disc (0 for a static one) ...
       times, waypoints: ... and/or (N, P) strictly increasing times and (N, P, 2) positions per disc
         (piecewise linear, held before the first and after the last; a static disc repeats its
-        position); ``obstacles`` then gives the radii only if (N, 3), its centres must be the
-        waypoints' at t = 0 (or pass ``obstacles=None``-like ``()`` with ``obstacle_radius``).
+        position); the centres of ``obstacles`` must be where the waypoints put the discs at t = 0.
       dt: time per planner step with moving discs (default 1.0).
 
     Raises:
@@ -248,6 +247,8 @@ def pad_env(env: Env, n: int) -> Env:
     return _pad(env, n, jnp)
 
 
+# The fields of moving discs.
+_MOTION = ("velocity", "times", "waypoints", "dt")
 # The fields padding changes.
 _PADDED = ("obstacles", "obstacle_radius", "obstacle_mask", "velocity", "times", "waypoints")
 
@@ -263,6 +264,15 @@ def stack_envs(envs, n: int | None = None) -> Env:
     envs = list(envs)
     if not envs:
         raise ValueError("stack_envs: no worlds")
+    kinds = {
+        tuple(getattr(e, f) is None for f in _MOTION) + (np.shape(e.times)[-1:] if e.times is not None else (),)
+        for e in envs
+    }
+    if len(kinds) > 1:
+        raise ValueError(
+            "stack_envs: the worlds must all be static or all move the same way (velocity, times and "
+            "waypoints set in all or none, the same waypoint count)"
+        )
     n = max(np.shape(e.obstacles)[0] for e in envs) if n is None else n
     if any(_traced(e) for e in envs):
         padded = [pad_env(e, n) for e in envs]

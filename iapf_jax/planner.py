@@ -142,7 +142,7 @@ class State(NamedTuple):
     forces: Array  # (max_steps, 4) or (0, 4)
     virt: Array  # (K, 2) virtual obstacles (a method with ``escape`` K; else (0, 2))
     n_virt: Array  # () int32 virtual obstacles placed
-    # the neighbour list of a culled run (Options.obstacle_loop): (cull_k, 4 + C) rows (potentials.listed),
+    # the neighbour list of a culled run (Options.obstacle_loop): a (4 + C, cull_k) table (potentials.listed),
     # or (cull_k,) int32 indices for a method without constants; else (0,)
     near: Array
     near_at: Array  # (2,) d_trav where it was chosen and the (k+1)-th surface distance there (else (0,))
@@ -462,6 +462,8 @@ def force_terms(q: Array, params: Params, env: Env, options: Options = Options()
       (F_x, F_y, v, F_ynew, F_rep (2,), min surface distance). v is zero for a
       method without an auxiliary force or with ``options.aux`` off.
     """
+    if env.moving:
+        raise ValueError("force_terms: a static world; for moving discs pass potentials.at_time(env, t)")
     q, params, env = as_dtype(q, params, env)
     repulsion, min_surface, forces = _force_fns(params, env, options, rules)
     rx, ry = repulsion(q[0], q[1])

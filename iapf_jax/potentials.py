@@ -119,8 +119,12 @@ def norm2(dx: Array, dy: Array) -> Array:
 
 
 def _ramps(env: Env, t: Array) -> tuple[Array, Array]:
-    """(ramps (N, P-1) in [0, 1]: how far t is along each waypoint segment, slopes (N, P-1): d ramp / dt)."""
+    """(ramps (N, P-1) in [0, 1]: how far t is along each waypoint segment, slopes (N, P-1): d ramp / dt);
+    ``t`` one time () or one per disc (N,)."""
     times = jnp.asarray(env.times)
+    t = jnp.asarray(t)
+    if t.ndim == 1:
+        t = t[:, None]
     t0, t1 = times[:, :-1], times[:, 1:]
     span = t1 - t0
     ok = span > 0
@@ -131,8 +135,9 @@ def _ramps(env: Env, t: Array) -> tuple[Array, Array]:
 
 
 def positions_at(env: Env, t: Array) -> Array:
-    """(N, 2) disc centres at time ``t``: the waypoints' piecewise-linear path (a sum of ramps, held before
-    the first time and after the last) plus ``velocity * t``; ``env.obstacles`` in a static world."""
+    """(N, 2) disc centres at time ``t`` (() or one per disc, (N,)): the waypoints' piecewise-linear path (a
+    sum of ramps, held before the first time and after the last) plus ``velocity * t``; ``env.obstacles``
+    in a static world."""
     if env.waypoints is not None:
         w = jnp.asarray(env.waypoints)
         ramp, _ = _ramps(env, t)
@@ -140,7 +145,8 @@ def positions_at(env: Env, t: Array) -> Array:
     else:
         p = jnp.asarray(env.obstacles)
     if env.velocity is not None:
-        p = p + jnp.asarray(env.velocity) * t
+        t = jnp.asarray(t)
+        p = p + jnp.asarray(env.velocity) * (t[:, None] if t.ndim == 1 else t)
     return p
 
 
@@ -166,16 +172,40 @@ def at_time(env: Env, t: Array) -> Env:
 
 def swept_clearance(x0: Array, y0: Array, x1: Array, y1: Array, env: Env, t0: Array, t1: Array) -> Array:
     """The least surface distance between a robot moving from (x0, y0) at ``t0`` to (x1, y1) at ``t1`` and
-    the discs, each moving linearly from its place at ``t0`` to its place at ``t1`` (exact for constant
-    velocities and within a waypoint segment): the distance from the origin to the segment of their
-    relative positions, less the radius; inf without real discs."""
-    o0, o1 = positions_at(env, t0), positions_at(env, t1)
-    ax, ay = x0 - o0[:, 0], y0 - o0[:, 1]
-    dx, dy = (x1 - x0) - (o1[:, 0] - o0[:, 0]), (y1 - y0) - (o1[:, 1] - o0[:, 1])
-    dd = dx * dx + dy * dy
-    ok = dd > 0
-    k = jnp.where(ok, jnp.clip(-(ax * dx + ay * dy) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
-    s = norm2(ax + k * dx, ay + k * dy) - jnp.asarray(env.obstacle_radius)
+    the discs moving as they do, exactly: per disc, the step is cut at its waypoint times inside it (the
+    robot and the disc each move linearly between two cuts), and each piece's least distance is the
+    distance from the origin to the segment of their relative positions, less the radius; inf without real
+    discs."""
+    if env.times is None:  # constant velocities (or static discs): one piece
+        cuts = jnp.stack(
+            [jnp.broadcast_to(t0, env.obstacles.shape[:1]), jnp.broadcast_to(t1, env.obstacles.shape[:1])], 1
+        )
+    else:  # (N, P + 2): t0, the disc's waypoint times clipped into [t0, t1] (in order), t1
+        inner = jnp.clip(jnp.asarray(env.times), t0, t1)
+        n = inner.shape[0]
+        cuts = jnp.concatenate([jnp.full((n, 1), t0, inner.dtype), inner, jnp.full((n, 1), t1, inner.dtype)], 1)
+    span = t1 - t0
+    inv = jnp.where(span > 0, 1.0 / jnp.where(span > 0, span, 1.0), 0.0)
+    m = cuts.shape[1]
+
+    def way(j):  # the robot's way along its move at cut j (t1 == t0: the discs stand, the pieces split it)
+        return jnp.where(span > 0, (cuts[:, j] - t0) * inv, j / (m - 1))
+
+    best = None
+    for j in range(m - 1):
+        ta, tb = cuts[:, j], cuts[:, j + 1]
+        fa, fb = way(j), way(j + 1)
+        oa, ob = positions_at(env, ta), positions_at(env, tb)
+        ax, ay = x0 + fa * (x1 - x0) - oa[:, 0], y0 + fa * (y1 - y0) - oa[:, 1]
+        dx = (fb - fa) * (x1 - x0) - (ob[:, 0] - oa[:, 0])
+        dy = (fb - fa) * (y1 - y0) - (ob[:, 1] - oa[:, 1])
+        dd = dx * dx + dy * dy
+        ok = dd > 0
+        k = jnp.where(ok, jnp.clip(-(ax * dx + ay * dy) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
+        d = norm2(ax + k * dx, ay + k * dy)
+        best = d if best is None else jnp.minimum(best, d)
+    assert best is not None
+    s = best - jnp.asarray(env.obstacle_radius)
     if env.obstacle_mask is not None:
         s = jnp.where(env.obstacle_mask, s, jnp.inf)
     return jnp.min(s, initial=jnp.inf)

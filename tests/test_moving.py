@@ -13,6 +13,20 @@ from hypothesis import strategies as st
 from iapf_jax import Options, Params, Status, make_env, plan, plan_batch, stack_envs
 from iapf_jax.io.config import ConfigError, load_config
 from iapf_jax.potentials import positions_at, swept_clearance, velocities_at
+from iapf_jax.types import Env
+
+
+def ia_env(obstacles, times, waypoints):
+    """An Env of waypoint discs built directly (to ask where they are at t = 0 before make_env checks it)."""
+    return Env(
+        goal=jnp.zeros(2, F64),
+        obstacles=jnp.asarray(obstacles, F64),
+        obstacle_radius=jnp.zeros(len(obstacles), F64),
+        robot_radius=jnp.zeros((), F64),
+        times=jnp.asarray(times, F64),
+        waypoints=jnp.asarray(waypoints, F64),
+    )
+
 
 plan_jit = jax.jit(plan, static_argnames="options")
 F64 = jnp.float64
@@ -222,3 +236,57 @@ def test_a_moving_config_round_trips_through_dump_config(tmp_path):
         b = np.asarray(positions_at(again.env, F64(t)))
         np.testing.assert_allclose(b[np.lexsort(b.T)], a[np.lexsort(a.T)], atol=1e-12)
     assert float(again.env.dt) == float(prob.env.dt)
+
+
+def test_a_disc_that_turns_inside_a_step_is_checked_along_its_bent_path():
+    """Out and back within one step (waypoint times inside it): the chord would stand still, the disc does not."""
+    env = make_env(
+        [9.0, 9.0],
+        [[0.5, 2.0]],
+        [0.1],
+        times=[[0.0, 0.5, 1.0]],
+        waypoints=[[[0.5, 2.0], [0.5, 0.0], [0.5, 2.0]]],
+        dtype=F64,
+    )
+    got = float(swept_clearance(F64(0.0), F64(0.0), F64(1.0), F64(0.0), env, F64(0.0), F64(1.0)))
+    assert got == pytest.approx(-0.1, abs=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    pts=st.lists(st.floats(-3, 3, allow_nan=False), min_size=10, max_size=10),
+    cuts=st.lists(st.floats(-0.5, 1.5, allow_nan=False), min_size=3, max_size=3, unique=True),
+)
+def test_swept_clearance_with_waypoints_against_sampling(pts, cuts):
+    x0, y0, x1, y1, *w = pts
+    times = sorted(cuts)
+    if min(np.diff(times)) < 1e-3:
+        return
+    wp = np.reshape(w[:6], (1, 3, 2))
+    probe = ia_env(jnp.asarray(wp[:, 0]), [times], wp)
+    first = np.asarray(positions_at(probe, F64(0.0)))
+    env = make_env([9.0, 9.0], first, [0.2], times=[times], waypoints=wp, dtype=F64)
+    got = float(swept_clearance(F64(x0), F64(y0), F64(x1), F64(y1), env, F64(0.0), F64(1.0)))
+    s = np.linspace(0.0, 1.0, 4001)
+    disc = np.asarray(jax.vmap(lambda t: positions_at(env, t))(jnp.asarray(s)))[:, 0]
+    robot = np.stack([x0 + s * (x1 - x0), y0 + s * (y1 - y0)], 1)
+    sampled = np.hypot(*(robot - disc).T).min() - 0.2
+    assert got <= sampled + 1e-9
+    speed = np.abs(np.diff(disc, axis=0)).sum(1).max() * 4000 + np.hypot(x1 - x0, y1 - y0)
+    assert got >= sampled - speed / 4000 - 1e-9
+
+
+def test_layout_refuses_what_it_cannot_stack_or_evaluate(tmp_path):
+    from iapf_jax.io.config import dump_config
+    from iapf_jax.planner import force_terms
+
+    moving, static = _crossing(), make_env([10.0, 5.0], [[5.0, 0.0]], [0.5], dtype=F64)
+    with pytest.raises(ValueError, match="all be static or all move"):
+        stack_envs([moving, static])
+    with pytest.raises(ValueError, match="a static world"):
+        force_terms(jnp.array([1.0, 5.0]), Params(), moving)
+    still = "[[env.moving]]\nposition = [5.0, 0.0]\nradius = 0.5\nvelocity = [0.0, 0.0]\n"
+    prob = load_config(_write(tmp_path, still, "dt = 1.0"), dtype=F64)
+    again = tmp_path / "again.toml"
+    again.write_text(dump_config(prob))  # a disc that does not move: a static world, no dt
+    assert not load_config(again, dtype=F64).env.moving

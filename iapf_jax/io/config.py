@@ -351,6 +351,8 @@ def dump_config(problem: Problem) -> str:
             table = ["", "[[env.moving]]", f"position = {pair(centres[i])}", f"radius = {fl(radii[i])}"]
             if path:
                 assert ts is not None and ws is not None
+                if ts[i, 0] < 0:
+                    raise ConfigError(f"disc {i} has waypoint times before 0 ({ts[i, 0]}): a config starts at 0")
                 first = 1 if ts[i, 0] == 0 else 0  # the point at t = 0 is the position
                 table.append(f"times = [{', '.join(fl(t) for t in ts[i, first:])}]")
                 table.append(f"waypoints = [{', '.join(pair(w) for w in ws[i, first:])}]")
@@ -371,7 +373,7 @@ def dump_config(problem: Problem) -> str:
         "[params]",
         *(f"{k} = {fl(getattr(problem.params, k))}" for k in Params._fields),
         f"max_steps = {problem.max_steps}",
-        *([f"dt = {fl(1.0 if env.dt is None else env.dt)}"] if env.moving else []),
+        *([f"dt = {fl(1.0 if env.dt is None else env.dt)}"] if moving_lines else []),
         "",
     ]
     return "\n".join(lines)
