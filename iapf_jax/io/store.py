@@ -68,7 +68,12 @@ def encode_part(cols: Columns, digest: bytes) -> bytes:
 
 def read_part(path) -> pa.Table:
     """A part's table, every page checked against its checksum (ArrowInvalid or OSError when damaged)."""
-    return pq.read_table(path, page_checksum_verification=True)
+    try:
+        table = pq.read_table(path, page_checksum_verification=True)
+        _ = table.schema.names, table.schema.metadata  # decoded now: a damaged name is damage, not a traceback
+    except UnicodeDecodeError as err:
+        raise pa.ArrowInvalid(f"a damaged string in the footer ({err})") from None
+    return table
 
 
 def config_digest(path) -> str:
@@ -173,7 +178,7 @@ class SweepStore:
         """The part of ``ch`` is readable (every page's checksum), has its rows, columns and manifest digest."""
         try:
             table = read_part(self.part(ch))
-        except (OSError, pa.ArrowInvalid):
+        except (OSError, pa.ArrowInvalid, UnicodeDecodeError):  # a damaged footer string too
             return False
         return (
             table.num_rows == ch.hi - ch.lo
@@ -229,7 +234,7 @@ class SweepStore:
             for ch in chunks:
                 try:
                     t = read_part(self.part(ch))
-                except (OSError, pa.ArrowInvalid) as err:  # damaged since it was checked
+                except (OSError, pa.ArrowInvalid, UnicodeDecodeError) as err:  # damaged since it was checked
                     self.part(ch).unlink(missing_ok=True)
                     raise StoreError(
                         f"{self.part(ch)}: damaged ({str(err).splitlines()[0]}); removed, so --resume runs its chunk "

@@ -238,7 +238,7 @@ def check_dataset(path) -> list[Path]:
     for p in found:
         try:
             n = pq.read_metadata(p).num_rows
-        except (OSError, pa.ArrowInvalid) as err:
+        except (OSError, pa.ArrowInvalid, UnicodeDecodeError) as err:
             raise TableError(
                 f"{path}: damaged results dataset: {p.name} unreadable ({str(err).splitlines()[0]})"
             ) from None
@@ -252,7 +252,8 @@ def _read_dataset(path: Path) -> tuple[pa.Table, dict | None]:
     parts = check_dataset(path)
     try:
         table = pq.read_table([str(p) for p in parts], page_checksum_verification=True)
-    except (OSError, pa.ArrowInvalid) as err:
+        _ = table.schema.names  # decoded now: a damaged name is damage
+    except (OSError, pa.ArrowInvalid, UnicodeDecodeError) as err:
         raise TableError(f"{path}: not a readable results dataset: {str(err).splitlines()[0]}") from None
     return table.replace_schema_metadata(None), meta
 
@@ -304,7 +305,7 @@ def read_metadata(path) -> dict | None:
         return None
     try:
         raw = (pq.read_schema(path).metadata or {}).get(META_KEY)
-    except (pa.ArrowInvalid, OSError) as err:
+    except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as err:
         raise _unreadable(path, err) from None
     return None if raw is None else _manifest(raw, path)
 
@@ -322,7 +323,8 @@ def read_table(path) -> tuple[pa.Table, dict | None]:
     f = _file_format(path)
     try:
         table = f.read(path)
-    except (pa.ArrowInvalid, OSError) as err:
+        _ = table.schema.names, table.schema.metadata  # decoded now: a damaged name is damage
+    except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as err:
         raise _unreadable(path, err) from None
     raw = (table.schema.metadata or {}).get(META_KEY)
     return table, None if raw is None else _manifest(raw, path)
