@@ -72,3 +72,12 @@ def interrupt_sweep(monkeypatch):
         monkeypatch.setattr(sw, "iter_chunks", killed)
 
     return arm
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """After each test module, JAX's in-memory caches are cleared: every compiled program maps its code
+    pages, and the whole suite in one process came to a segmentation fault inside XLA's compile near its
+    end (the map count is limited: vm.max_map_count 65530 here). The persistent caches stay."""
+    yield
+    jax.clear_caches()
