@@ -5,10 +5,12 @@ The suite's families (seed 2026, ``--n`` worlds each), float64, the default port
 process set up as ``iapf run --planner best`` (its XLA flags):
 
     python benchmarks/portfolio_call.py [--n 125] [--repeats 3] [--suite DIR] [--profile] [--cull K [--cull-every R]]
+        [--precision float64|float32]
 
 ``--suite DIR`` (``iapf suite generate``) plans that suite's worlds and prints the length / shortest-path
 ratios (median, p90) and the least clearance (p10). ``--cull K``: the runs with ``obstacle_loop="culled"``
-and ``cull_k=K`` (a neighbour list of K obstacles chosen every R moves).
+and ``cull_k=K`` (a neighbour list of K obstacles chosen every R moves). ``--precision float32``: the
+worlds, gains and options in float32 (x64 stays on, as in ``iapf run --precision float32``).
 """
 
 from __future__ import annotations
@@ -43,19 +45,21 @@ def main() -> None:
     ap.add_argument("--suite", help="a suite folder (iapf suite generate) instead of --n: length ratios too")
     ap.add_argument("--cull", type=int, default=0, help="neighbour list of K obstacles (default 0: the full sum)")
     ap.add_argument("--cull-every", type=int, default=8, help="moves between neighbour lists (default 8)")
+    ap.add_argument("--precision", choices=["float64", "float32"], default="float64")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
+    dt = jnp.float64 if args.precision == "float64" else jnp.float32
     if args.suite:  # with its shortest-path bounds
         ws, index = read_suite(args.suite)
         shortest = np.asarray(index["shortest_lower"])
     else:
         ws, shortest = ia.generate(list(ia.worlds.FAMILIES), args.n, seed=2026), None
-    starts = np.stack([w.start for w in ws])
-    env = ia.stack_envs([w.env(jnp.float64) for w in ws])
+    starts = jnp.asarray(np.stack([w.start for w in ws]), dt)
+    env = ia.stack_envs([w.env(dt) for w in ws])
     opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=5000)
     if args.cull:
         opts = dataclasses.replace(opts, obstacle_loop="culled", cull_k=args.cull, cull_every=args.cull_every)
-    gains, mirror = default_gains(jnp.float64), default_mirror()
+    gains, mirror = default_gains(dt), default_mirror()
 
     def call():
         return ia.plan_portfolio(starts, env, gains, opts, PortfolioOptions(), mirror=mirror)
@@ -69,7 +73,7 @@ def main() -> None:
         call()
         times.append(time.perf_counter() - t)
     med = statistics.median(times)
-    print(f"CPU: {cpu_model()}, {len(jax.devices())} host devices; {len(ws)} worlds, float64")
+    print(f"CPU: {cpu_model()}, {len(jax.devices())} host devices; {len(ws)} worlds, {args.precision}")
     print(f"first call {first:.1f} s (compile included); warm: median {med:.3f} s of {args.repeats} "
           f"(min {min(times):.3f}, max {max(times):.3f}), {len(ws) / med:,.0f} plans/s; "
           f"reached {np.mean(res.status == ia.Status.REACHED):.1%}")  # fmt: skip

@@ -34,7 +34,7 @@ from .layout import check_env
 from .planner import State, as_start, make_stepper
 from .types import Array, Env, Options, Params, Result, Status, check_params
 
-__all__ = ["Team", "TeamResult", "make_team", "plan_team"]
+__all__ = ["Team", "TeamProblem", "TeamResult", "make_team", "plan_team"]
 
 
 class Team(NamedTuple):
@@ -49,6 +49,24 @@ class Team(NamedTuple):
     starts: Array
     goals: Array
     radii: Array
+
+
+class TeamProblem(NamedTuple):
+    """A team config's problem (``[[robots]]`` tables; :func:`iapf_jax.io.config.load_team_or_config`).
+
+    Attributes:
+      team: the :class:`Team`.
+      params: :class:`Params` (one gain set for every robot).
+      env: the world (its ``goal`` is robot 0's; :func:`plan_team` gives each robot its own).
+      name: a short name (the config file's stem).
+      max_steps: the step limit.
+    """
+
+    team: Team
+    params: Params
+    env: Env
+    name: str
+    max_steps: int
 
 
 class TeamResult(NamedTuple):

@@ -396,7 +396,9 @@ def test_cli_best_writes_the_path_and_its_length(capsys):
         assert row["status"] == "reached" and row["planner"] == "best"
         assert path[0].tolist() == np.asarray(p.start).tolist()
         assert np.hypot(*(path[-1] - np.asarray(p.env.goal))) < float(p.params.tol)
-        assert row["length"] == pytest.approx(float(np.sum(np.hypot(*np.diff(path, axis=0).T))), rel=1e-12)
+        # best plans in float32 by default: its length is the float32 sum of the same segments
+        assert row["precision"] == "float32"
+        assert row["length"] == pytest.approx(float(np.sum(np.hypot(*np.diff(path, axis=0).T))), rel=1e-6)
         assert row["length"] <= row["d_trav"]
 
 

@@ -180,7 +180,7 @@ def test_best_hoists_small_loops_and_keeps_the_users_backend_options(monkeypatch
     monkeypatch.setenv("XLA_FLAGS", "--xla_backend_extra_options=")
     hoist_small_loops(3)
     assert os.environ["XLA_FLAGS"] == f"--xla_backend_extra_options={SMALL_LOOP_OPTION}=3"
-    # only --planner best hoists them, and only it keeps FMA in float64 (the default precision)
+    # only --planner best hoists them; the paper planner (float64 by default) drops FMA, best (float32) keeps it
     for planner, best in (("paper", False), ("best", True)):
         monkeypatch.setenv("XLA_FLAGS", "")
         assert cli.main(["run", str(tmp_path / "missing.toml"), "--planner", planner]) == 2  # flags set first

@@ -226,8 +226,9 @@ def test_best_without_a_path_reports_where_its_run_ended(tmp_path, capsys):
     assert row["status"] != "reached" and row["steps"] > 0
     assert row["final"] != [0.0, 5.0]  # not the start: the run moved
     opts = dataclasses.replace(ia.portfolio.PORTFOLIO_OPTIONS, max_steps=800)  # as the CLI runs the config
-    env = ia.stack_envs([ia.load_config(cfg, jnp.float64).env])  # one world of a batch, as the CLI lays it out
-    res = ia.plan_portfolio(jnp.asarray([[0.0, 5.0]]), env, options=opts, tol=[0.01])
+    # one world of a batch, as the CLI lays it out, in best's default precision (float32)
+    env = ia.stack_envs([ia.load_config(cfg, jnp.float32).env])
+    res = ia.plan_portfolio(jnp.asarray([[0.0, 5.0]], jnp.float32), env, options=opts, tol=[0.01])
     assert res.final.shape == (1, 3, 2) and np.allclose(row["final"], res.final[0, 0])
 
 

@@ -10,7 +10,7 @@ from ..cache import cache_disabled
 from ..process import configure
 from ..programs import enable_compilation_cache, enable_program_store, program_store, use_program_store
 from . import plot, reproduce, run, serve, suite, sweep, tune
-from .common import USER_ERRORS, Parser
+from .common import USER_ERRORS, Parser, planner_precision
 
 VERBS = (run, reproduce, sweep, plot, tune, suite, serve)
 
@@ -55,7 +55,10 @@ def _main(argv):
     try:
         args = build_parser().parse_args(argv)
         best = getattr(args, "planner", None) == "best"
-        configure("best" if best else "paper", getattr(args, "precision", None), verbose=False, strict=False)
+        precision = getattr(args, "precision", None)
+        if precision is None and hasattr(args, "planner"):
+            precision = planner_precision(args.planner, None)
+        configure("best" if best else "paper", precision, verbose=False, strict=False)
         if args.no_cache or cache_disabled() or not use_cache():  # nothing kept: only the message
             enable_program_store(None, on_compile=lambda note, est: _tell_compile(note, est, kept=False))
         return args.func(args)

@@ -44,8 +44,19 @@ def parent(*adders) -> argparse.ArgumentParser:
     return p
 
 
-def add_precision(p, default: str = "float64") -> None:
-    p.add_argument("--precision", choices=["float64", "float32"], default=default, help="default: %(default)s")
+def add_precision(p, default: str | None = "float64") -> None:
+    """``--precision``; ``default=None``: the planner's own (:func:`planner_precision`)."""
+    what = "default: %(default)s" if default else "default: float32 for --planner best, float64 for the paper's"
+    p.add_argument("--precision", choices=["float64", "float32"], default=default, help=what)
+
+
+def planner_precision(planner: str, precision: str | None) -> str:
+    """``precision``, or the planner's default when None: float32 for ``best`` (the same success, paths
+    and clearance on the evaluation suite at 1.25-1.4x the plans/s; docs/any-map.md), float64 for the
+    paper's planner (Table III is float64)."""
+    if precision is not None:
+        return precision
+    return "float32" if planner == "best" else "float64"
 
 
 def add_method(p) -> None:

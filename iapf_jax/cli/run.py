@@ -49,6 +49,7 @@ from .common import (
     finite_or_none,
     format_table,
     parent,
+    planner_precision,
     result_record,
     set_precision,
 )
@@ -60,7 +61,12 @@ _BEST_COLUMNS = ["name", "planner", "status", "steps", "e_rg", "d_trav", "length
 def add_parser(sub) -> None:
     """Registers ``run`` on the ``iapf`` subparsers ``sub``."""
     parents = [
-        parent(add_cache, add_method, add_precision, lambda p: add_json(p, "one JSON object per line per config"))
+        parent(
+            add_cache,
+            add_method,
+            lambda p: add_precision(p, None),
+            lambda p: add_json(p, "one JSON object per line per config"),
+        )
     ]
     p = sub.add_parser("run", help="plan the path of each config", parents=parents)
     p.add_argument("configs", nargs="+", metavar="CONFIG", help="TOML config file(s)")
@@ -91,6 +97,7 @@ def add_parser(sub) -> None:
 
 
 def main(args) -> int:
+    args.precision = planner_precision(args.planner, args.precision)
     set_precision(args.precision)
     if args.path and not args.json:
         raise UsageError("--path: needs --json (the path is a field of each JSON line)")

@@ -36,7 +36,7 @@ from ..planner import plan_path
 from ..portfolio import PORTFOLIO_MARGIN, PortfolioBatch
 from ..programs import compile_note
 from ..types import Options, Status
-from .common import add_cache, add_precision, dtype_of, dumps, finite_or_none, parent, set_precision
+from .common import add_cache, add_precision, dtype_of, dumps, finite_or_none, parent, planner_precision, set_precision
 from .run import plan_best
 
 _KEYS = {"id", "config", "env", "params", "planner", "margin"}
@@ -47,7 +47,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "serve",
         help="a long-lived planner: JSON lines on stdin -> JSON lines on stdout",
-        parents=[parent(add_cache, add_precision)],
+        parents=[parent(add_cache, lambda p: add_precision(p, None))],
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument("--planner", choices=["best", "paper"], default="best", help="default: %(default)s")
@@ -66,7 +66,7 @@ class RequestError(Exception):
 
 
 def main(args) -> int:
-    set_precision(args.precision)
+    set_precision(args.precision or "float64")  # x64 on unless every request is float32
     for line in sys.stdin:
         if not line.strip():
             continue
@@ -106,7 +106,8 @@ def _plan(req: dict, args) -> dict:
         raise RequestError(f"margin must be a finite number >= 0, got {margin!r}")
     if planner == "paper" and "margin" in req:
         raise RequestError("margin goes with planner 'best' (the paper's planner keeps no margin)")
-    dtype = dtype_of(args.precision)
+    precision = planner_precision(planner, args.precision)
+    dtype = dtype_of(precision)
     if ("config" in req) == ("env" in req):
         raise RequestError("a request needs one of 'config' (a TOML file) or 'env' (a config's [env] table)")
     if "config" in req:
@@ -117,13 +118,13 @@ def _plan(req: dict, args) -> dict:
         table = {"env": req["env"], **({"params": req["params"]} if "params" in req else {})}
         prob = problem_from_dict(table, f"request {req.get('id')!r}", dtype, gains=False)
     n = PortfolioBatch().bucket(int(np.shape(prob.env.obstacles)[0]))
-    with compile_note(f"the {planner} planner for {n} obstacles ({args.precision})", f"{planner}/{args.precision}/{n}"):
-        return _answer(prob, planner, float(margin), n, args)
+    with compile_note(f"the {planner} planner for {n} obstacles ({precision})", f"{planner}/{precision}/{n}"):
+        return _answer(prob, planner, float(margin), n, precision)
 
 
-def _answer(prob, planner: str, margin: float, n: int, args) -> dict:
+def _answer(prob, planner: str, margin: float, n: int, precision: str) -> dict:
     if planner == "best":
-        res, _, _ = plan_best([prob], args.precision, margin)
+        res, _, _ = plan_best([prob], precision, margin)
         path = res.path(0)
         status = int(res.status[0])
         length, clear = float(res.length[0]), float(res.clearance[0])

@@ -26,6 +26,11 @@ The format (``configs/paper/e1.toml`` is an example)::
 
     [params]           # with moving discs: dt = 1.0, the time of one step
 
+    [[robots]]         # optional, instead of env.start and env.goal: a team
+    start = [0.0, 4.0] # (one table per robot; load_config(..., team=True),
+    goal = [10.0, 6.0] #  iapf run; docs/dynamic.md)
+    radius = 0.2
+
     [world]            # optional, not read by the planner: what a generated
     family = "u_trap"  # world was drawn from and its shortest path
                        # (see iapf_jax.io.suite)
@@ -44,6 +49,7 @@ import numpy as np
 
 from ..layout import make_env
 from ..paper import PAPER_TABLE3
+from ..team import TeamProblem, make_team
 from ..types import GAINS, MAX_STEPS_LIMIT, POSITIVE, Env, Params, Problem, param_bound_error, precision_error
 
 __all__ = [
@@ -57,7 +63,9 @@ __all__ = [
     "given_gains",
     "load_config",
     "load_paper_problems",
+    "load_team_or_config",
     "problem_from_dict",
+    "team_or_problem_from_dict",
 ]
 
 
@@ -72,6 +80,7 @@ _PARAMS_OPTIONAL = {"n_adapt": 1.0}
 # [params] keys that are not gains: the time step of moving discs (docs/dynamic.md)
 _PARAMS_WORLD = ("dt",)
 _MOVING_KEYS = ("position", "radius", "velocity", "times", "waypoints")
+_ROBOT_KEYS = ("start", "goal", "radius")
 
 
 def _short(value: Any) -> str:
@@ -139,12 +148,12 @@ def check_start(start, env: Env, source: str, key: str = "env.start") -> None:
         raise ConfigError(f"{source}: {key}: {start} is inside obstacle {hit[0]} ({hit[1]})")
 
 
-def check_goal(env: Env, source: str) -> None:
+def check_goal(env: Env, source: str, key: str = "env.goal") -> None:
     """Raises ConfigError if the goal lies on or inside an obstacle (no run could reach it without colliding)."""
     goal = np.asarray(env.goal, float).tolist()
     hit = _obstacle_containing(goal, env)
     if hit:
-        raise ConfigError(f"{source}: env.goal: {goal} is inside obstacle {hit[0]} ({hit[1]})")
+        raise ConfigError(f"{source}: {key}: {goal} is inside obstacle {hit[0]} ({hit[1]})")
 
 
 # What a config for ``--planner best`` (the portfolio: its own gains) may leave out: the whole [params]
@@ -164,18 +173,46 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
         and :data:`BEST_DEFAULTS` then).
 
     Raises:
-      ConfigError: with a one-line message naming ``source`` and the key.
+      ConfigError: with a one-line message naming ``source`` and the key (a team config, with
+        ``[[robots]]`` tables, is one: :func:`team_or_problem_from_dict` reads those).
+    """
+    out = team_or_problem_from_dict(data, source, dtype, gains, team=False)
+    assert isinstance(out, Problem)
+    return out
+
+
+def team_or_problem_from_dict(
+    data: Mapping, source: str = "<config>", dtype=None, gains: bool = True, team: bool = True
+) -> Problem | TeamProblem:
+    """:func:`problem_from_dict`, and a :class:`~iapf_jax.team.TeamProblem` for a config with
+    ``[[robots]]`` tables (each ``start``, ``goal``, ``radius``; no ``env.start``/``env.goal`` then) when
+    ``team``. ConfigError as there: no robots, a robot inside a disc or another robot at the start, goals
+    inside discs or each other.
     """
     src = source
     dtype = np.dtype(dtype or jnp.zeros(()).dtype)
     if not isinstance(data, Mapping):
         raise ConfigError(f"{src}: expected a table with [env] and [params]")
-    _check_keys(src, "", data, ("env", "params") if gains else ("env",), ("world",) if gains else ("world", "params"))
+    top = ("world", "robots") if gains else ("world", "params", "robots")
+    _check_keys(src, "", data, ("env", "params") if gains else ("env",), top)
     env_t, par_t = data["env"], data.get("params", {})
     for name, t in (("env", env_t), ("params", par_t), ("world", data.get("world", {}))):
         if not isinstance(t, Mapping):
             raise ConfigError(f"{src}: {name}: expected a table, got {type(t).__name__}")
-    _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
+    if "robots" in data:
+        if not team:
+            raise ConfigError(
+                f"{src}: robots: a team of robots ([[robots]] tables), which this command does not plan "
+                "(teams: `iapf run` with the paper's planner, or io.config.load_team_or_config)"
+            )
+        for k in ("start", "goal", "robot_radius"):
+            if k in env_t:
+                raise ConfigError(
+                    f"{src}: env.{k}: a team config gives each robot's start, goal and radius in [[robots]]"
+                )
+        _check_keys(src, "env", env_t, ("obstacles",), ("moving",))
+    else:
+        _check_keys(src, "env", env_t, _ENV_REQUIRED, _ENV_OPTIONAL)
     if gains:
         _check_keys(src, "params", par_t, _PARAMS_REQUIRED, tuple(_PARAMS_OPTIONAL) + _PARAMS_WORLD)
     else:
@@ -186,8 +223,9 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
     if dt is not None and "moving" not in env_t:
         raise ConfigError(f"{src}: params.dt: the time step of moving discs; this world has no [[env.moving]]")
 
-    start = _vector(src, "env.start", env_t["start"], (2,), dtype)
-    goal = _vector(src, "env.goal", env_t["goal"], (2,), dtype)
+    robots = _robots(src, data["robots"], dtype) if "robots" in data else None
+    start = robots[0][0] if robots else _vector(src, "env.start", env_t["start"], (2,), dtype)
+    goal = robots[0][1] if robots else _vector(src, "env.goal", env_t["goal"], (2,), dtype)
     obs_raw = env_t["obstacles"]
     if not isinstance(obs_raw, list):
         raise ConfigError(f"{src}: env.obstacles: expected a list of [x, y] or [x, y, radius], got {obs_raw!r}")
@@ -197,7 +235,7 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
     for i, rad in enumerate(radii):
         if rad < 0:
             raise ConfigError(f"{src}: env.obstacles[{i}]: radius must be >= 0, got {rad}")
-    robot_radius = _number(src, "env.robot_radius", env_t.get("robot_radius", 0.0), dtype)
+    robot_radius = 0.0 if robots else _number(src, "env.robot_radius", env_t.get("robot_radius", 0.0), dtype)
     if robot_radius < 0:
         raise ConfigError(f"{src}: env.robot_radius: must be >= 0, got {robot_radius}")
 
@@ -222,10 +260,61 @@ def problem_from_dict(data: Mapping, source: str = "<config>", dtype=None, gains
         env = _moving_env(src, env_t["moving"], goal, centres, radii, robot_radius, dt, dtype)
     else:
         env = make_env(goal, centres, radii, robot_radius, dtype=dtype)
+    name = Path(source).stem if source != "<config>" else "config"
+    if robots:
+        return TeamProblem(_team(src, robots, env, dtype), params, env, name, max_steps)
     check_start(start, env, src)
     check_goal(env, src)
-    name = Path(source).stem if source != "<config>" else "config"
     return Problem(start=jnp.asarray(start, dtype), params=params, env=env, name=name, max_steps=max_steps)
+
+
+def _robots(src, robots, dtype) -> list[tuple[list[float], list[float], float]]:
+    """The (start, goal, radius) of each ``[[robots]]`` table, checked one by one."""
+    if not isinstance(robots, list) or not all(isinstance(r, Mapping) for r in robots):
+        raise ConfigError(f"{src}: robots: expected [[robots]] tables (start, goal, radius), got {_short(robots)}")
+    if not robots:
+        raise ConfigError(f"{src}: robots: a team needs at least one robot ([[robots]] with start, goal, radius)")
+    out = []
+    for i, r in enumerate(robots):
+        key = f"robots[{i}]"
+        _check_keys(src, key, r, _ROBOT_KEYS[:2], _ROBOT_KEYS[2:])
+        start = _vector(src, f"{key}.start", r["start"], (2,), dtype)
+        goal = _vector(src, f"{key}.goal", r["goal"], (2,), dtype)
+        radius = _number(src, f"{key}.radius", r.get("radius", 0.0), dtype)
+        if radius < 0:
+            raise ConfigError(f"{src}: {key}.radius: must be >= 0, got {radius}")
+        if start == goal:
+            raise ConfigError(f"{src}: {key}.start: equals its goal {goal}")
+        out.append((start, goal, radius))
+    return out
+
+
+def _team(src, robots, env: Env, dtype):
+    """The checked :class:`~iapf_jax.team.Team` of ``robots`` in ``env``: no robot inside a disc (at
+    t = 0) or another robot at the starts, no goal inside a disc's place at t = 0 or another robot's goal."""
+    for i, (start, goal, radius) in enumerate(robots):
+        own = env._replace(
+            goal=jnp.asarray(goal, env.obstacles.dtype), robot_radius=jnp.asarray(radius, env.obstacles.dtype)
+        )
+        check_start(start, own, src, f"robots[{i}].start")
+        check_goal(own, src, f"robots[{i}].goal")
+    for which in (0, 1):
+        pts = np.asarray([r[which] for r in robots], float).reshape(-1, 2)
+        rad = np.asarray([r[2] for r in robots], float)
+        for j in range(1, len(robots)):
+            gap = np.hypot(*(pts[:j] - pts[j]).T) - rad[:j] - rad[j]
+            if np.any(gap <= 0):
+                i = int(np.argmin(gap))
+                what = ("start", "starts") if which == 0 else ("goal", "goals")
+                raise ConfigError(
+                    f"{src}: robots[{j}].{what[0]}: robot {j} and robot {i} overlap at their {what[1]} "
+                    f"({pts[j].tolist()} and {pts[i].tolist()}, radii {rad[j]} and {rad[i]})"
+                )
+    try:
+        starts, goals, radii = (np.asarray([r[k] for r in robots], float) for k in range(3))
+        return make_team(starts, goals, radii, env=env, dtype=dtype)
+    except ValueError as err:
+        raise ConfigError(f"{src}: robots: {err}") from None
 
 
 def _moving_env(src, moving, goal, centres, radii, robot_radius, dt, dtype) -> Env:
@@ -301,14 +390,7 @@ def _moving_env(src, moving, goal, centres, radii, robot_radius, dt, dtype) -> E
         raise ConfigError(f"{src}: env.moving: {err}") from None
 
 
-def load_config(path: str | Path, dtype=None, gains: bool = True) -> Problem:
-    """Reads and validates one TOML config (``gains``: as :func:`problem_from_dict`).
-
-    Raises:
-      ConfigError: missing file, malformed TOML or any invalid value; the message
-        is one line naming the file and the key.
-    """
-    path = Path(path)
+def _read_toml(path: Path) -> Mapping:
     try:
         text = path.read_bytes()
     except FileNotFoundError:
@@ -316,10 +398,25 @@ def load_config(path: str | Path, dtype=None, gains: bool = True) -> Problem:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read: {err.strerror or err}") from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        return tomllib.loads(text.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: malformed TOML: {str(err).splitlines()[0]}") from None
-    return problem_from_dict(data, str(path), dtype, gains)
+
+
+def load_config(path: str | Path, dtype=None, gains: bool = True) -> Problem:
+    """Reads and validates one TOML config (``gains``: as :func:`problem_from_dict`).
+
+    Raises:
+      ConfigError: missing file, malformed TOML or any invalid value; the message
+        is one line naming the file and the key.
+    """
+    return problem_from_dict(_read_toml(Path(path)), str(path), dtype, gains)
+
+
+def load_team_or_config(path: str | Path, dtype=None, gains: bool = True) -> Problem | TeamProblem:
+    """:func:`load_config`, and a :class:`~iapf_jax.team.TeamProblem` for a team config (``[[robots]]``
+    tables; :func:`team_or_problem_from_dict`)."""
+    return team_or_problem_from_dict(_read_toml(Path(path)), str(path), dtype, gains)
 
 
 def given_gains(path: str | Path) -> list[str]:
