@@ -19,18 +19,23 @@ from .io.atomic import atomic_path
 from .sweep.stats import aggregate as aggregate
 
 __all__ = [
+    "ANIMATION_SUFFIXES",
     "FIGURE_SUFFIXES",
     "METRIC_LABELS",
     "aggregate",
+    "animation_writer",
+    "disc_places",
     "draw_env",
     "forces_figure",
     "heatmap_figure",
+    "motion_figure",
     "paths_figure",
     "plot_forces",
     "plot_paths",
     "ratio_histogram_figure",
     "runs_figure",
     "save",
+    "save_animation",
     "starts_figure",
     "success_curve_figure",
     "surfaces_figure",
@@ -320,3 +325,117 @@ def ratio_histogram_figure(ratios: dict, xlabel: str = "length / shortest path",
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+ANIMATION_SUFFIXES = (".gif", ".mp4")
+
+
+def animation_writer(path):
+    """The matplotlib writer for ``path``: Pillow for .gif, ffmpeg for .mp4; ValueError (one line) for
+    another suffix or an .mp4 without ffmpeg on the PATH."""
+    from matplotlib import animation
+
+    suffix = Path(path).suffix.lower()
+    if suffix == ".gif":
+        return animation.PillowWriter(fps=20)
+    if suffix == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            raise ValueError(f"{path}: an .mp4 needs ffmpeg on the PATH (not found); write a .gif instead")
+        return animation.FFMpegWriter(fps=20)
+    raise ValueError(f"{path}: an animation's name must end in {' or '.join(ANIMATION_SUFFIXES)}")
+
+
+def disc_places(env, times: np.ndarray) -> np.ndarray:
+    """(T, N, 2) disc centres of ``env`` at ``times`` (T,) (the static centres repeated in a static world)."""
+    from . import potentials
+
+    times = np.asarray(times, float)
+    if not getattr(env, "moving", False):
+        return np.broadcast_to(np.asarray(env.obstacles, float), (len(times), *np.shape(env.obstacles)))
+    import jax
+
+    return np.asarray(jax.vmap(lambda t: potentials.positions_at(env, t))(np.asarray(times, env.obstacles.dtype)))
+
+
+def motion_figure(env, paths, radii, starts, goals, dt: float = 1.0, title: str = "") -> Figure:
+    """One world with moving discs and/or several robots: each robot's path ((K_r, 2) in ``paths``, radii
+    (R,)), starts and goals (R, 2); the discs at t = 0 (solid) and at the end (dashed), their tracks
+    dotted. Time per step ``dt``."""
+    fig, ax = _single(None)
+    n_steps = max(len(p) for p in paths)
+    places = disc_places(env, np.arange(n_steps) * dt)
+    _draw_discs(ax, env, places[0], alpha=0.45)
+    if getattr(env, "moving", False):
+        _draw_discs(ax, env, places[-1], alpha=0.0, edge=True)
+        for k in range(places.shape[1]):
+            ax.plot(places[:, k, 0], places[:, k, 1], ":", color="0.4", lw=0.8)
+    for i, p in enumerate(paths):
+        p = np.asarray(p, float)
+        line = ax.plot(p[:, 0], p[:, 1], lw=1.4, label=f"robot {i}" if len(paths) > 1 else "path")[0]
+        ax.add_patch(Circle(tuple(p[-1]), float(radii[i]), fill=False, color=line.get_color()))
+    s, g = np.asarray(starts, float).reshape(-1, 2), np.asarray(goals, float).reshape(-1, 2)
+    ax.plot(s[:, 0], s[:, 1], "go", ms=5, label="start")
+    ax.plot(g[:, 0], g[:, 1], "r*", ms=9, label="goal")
+    _frame(ax, np.concatenate([places.reshape(-1, 2), s, g, *[np.asarray(p, float) for p in paths]]))
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=10)
+    if len(paths) <= 8:
+        ax.legend(fontsize=8, loc="best")
+    return fig
+
+
+def _draw_discs(ax, env, places, alpha: float, edge: bool = False) -> list:
+    rad = np.asarray(env.obstacle_radius, float).reshape(-1)
+    real = _real(env)
+    out = []
+    for (x, y), r, ok in zip(places, rad, real):
+        if ok:
+            c = Circle((x, y), max(r, 0.04), color="k", alpha=alpha, fill=not edge, ls="--" if edge else "-")
+            ax.add_patch(c)
+            out.append(c)
+    return out
+
+
+def save_animation(env, paths, radii, starts, goals, path, dt: float = 1.0, title: str = "", frames: int = 200):
+    """Animates robots (``paths``: one (K_r, 2) per robot, held at its last point) among ``env``'s discs
+    (where they are at each step's time, ``dt`` per step) to ``path`` (.gif or .mp4, :func:`animation_writer`),
+    atomically; at most ``frames`` frames (every k-th step)."""
+    from matplotlib import animation
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    writer = animation_writer(path)
+    paths = [np.asarray(p, float) for p in paths]
+    n_steps = max(len(p) for p in paths)
+    stride = max(1, math.ceil(n_steps / frames))
+    shown = list(range(0, n_steps, stride)) + ([n_steps - 1] if (n_steps - 1) % stride else [])
+    places = disc_places(env, np.arange(n_steps) * dt)
+    fig = motion_figure(env, paths, radii, starts, goals, dt, title)
+    FigureCanvasAgg(fig)
+    ax = fig.axes[0]
+    for patch in list(ax.patches):  # the still's discs and end marks: the animation draws its own
+        patch.remove()
+    discs = _draw_discs(ax, env, places[0], alpha=0.5)
+    bots = [
+        ax.add_patch(Circle(tuple(p[0]), max(float(r), 0.04), color=f"C{i % 10}"))
+        for i, (p, r) in enumerate(zip(paths, radii))
+    ]
+    clock = ax.text(0.02, 0.96, "", transform=ax.transAxes, fontsize=9, va="top")
+
+    def draw(k):
+        for c, xy in zip(discs, places[k][_real(env)]):
+            c.center = tuple(xy)
+        for b, p in zip(bots, paths):
+            b.center = tuple(p[min(k, len(p) - 1)])
+        clock.set_text(f"t = {k * dt:.2f} (step {k})")
+        return [*discs, *bots, clock]
+
+    anim = animation.FuncAnimation(fig, draw, frames=shown, blit=False)
+    with atomic_path(path) as tmp:
+        anim.save(str(tmp), writer=writer)
+    return Path(path)
+
+
+def _real(env) -> np.ndarray:
+    n = np.shape(env.obstacles)[0]
+    return np.ones(n, bool) if env.obstacle_mask is None else np.asarray(env.obstacle_mask, bool)

@@ -22,7 +22,7 @@ import numpy as np
 from .. import plotting
 from ..collision import polyline_length
 from ..io.atomic import atomic_write_bytes
-from ..io.config import given_gains, load_config
+from ..io.config import given_gains, load_team_or_config
 from ..layout import pad_env, stack_envs
 from ..planner import plan, plan_path
 from ..portfolio import (
@@ -35,7 +35,8 @@ from ..portfolio import (
     plan_portfolio,
 )
 from ..programs import compile_note
-from ..types import Options
+from ..team import TeamProblem, plan_team
+from ..types import Options, Status
 from .common import (
     UsageError,
     add_cache,
@@ -86,7 +87,12 @@ def add_parser(sub) -> None:
         f"plus the robot radius (default {PORTFOLIO_MARGIN}: 1%% of the paper's 10 x 10 field)",
     )
     p.add_argument("--path", action="store_true", help="with --json: add the path ([[x, y], ...]) and its length")
-    p.add_argument("--plot", metavar="PATH", help="draw the path(s) to PATH (.png, .pdf or .svg)")
+    p.add_argument(
+        "--plot",
+        metavar="PATH",
+        help="draw the path(s) to PATH (.png, .pdf or .svg), or animate one config's run (.gif, or .mp4 "
+        "with ffmpeg): its robots and moving discs step by step",
+    )
     p.add_argument(
         "--path-out",
         metavar="FILE",
@@ -108,10 +114,15 @@ def main(args) -> int:
         raise UsageError("--margin: goes with --planner best (the paper's planner keeps no margin)")
     if args.margin is not None and not (math.isfinite(args.margin) and args.margin >= 0):
         raise UsageError(f"--margin must be a finite number >= 0, got {args.margin}")
-    problems = [load_config(p, dtype_of(args.precision), gains=not best) for p in args.configs]
+    problems = [load_team_or_config(p, dtype_of(args.precision), gains=not best) for p in args.configs]
+    teams = [str(path) for path, prob in zip(args.configs, problems) if isinstance(prob, TeamProblem)]
+    if best and teams:
+        raise UsageError(f"--planner best: plans one robot; {teams[0]} is a team ([[robots]]; docs/dynamic.md)")
     moving = [str(path) for path, prob in zip(args.configs, problems) if prob.env.moving]
     if best and moving:
         raise UsageError(f"--planner best: plans static worlds only; {moving[0]} has moving discs (docs/dynamic.md)")
+    if teams and args.method == "tapf":
+        raise UsageError(f"--method tapf: a team plans with iapf or iapf_plus ({teams[0]} is a team)")
     with_gains = [p for p in args.configs if best and given_gains(p)]
     if with_gains:  # never silently ignored
         which = with_gains[0] if len(with_gains) == 1 else f"{len(with_gains)} of the configs"
@@ -120,8 +131,19 @@ def main(args) -> int:
             "(a config for it needs only [env], and tol and max_steps in [params])",
             file=sys.stderr,
         )
-    if args.plot:
+    animate = bool(args.plot) and Path(args.plot).suffix.lower() in plotting.ANIMATION_SUFFIXES
+    if animate:
+        if best or len(problems) != 1:
+            raise UsageError(f"--plot {args.plot}: animates one config with the paper's planner")
+        try:
+            plotting.animation_writer(args.plot)
+        except ValueError as err:
+            raise UsageError(f"--plot {err}") from None
+        check_output_path(args.plot, "--plot")
+    elif args.plot:
         check_figure_path(args.plot, "--plot")
+    if args.plot and len(problems) > 1 and (teams or moving):
+        raise UsageError(f"--plot {args.plot}: draws one config with moving discs or a team; got {len(problems)}")
     if args.path_out:
         if Path(args.path_out).suffix.lower() not in (".csv", ".json"):
             raise UsageError(f"--path-out {args.path_out}: the name must end in .csv or .json")
@@ -138,23 +160,59 @@ def main(args) -> int:
         with compile_note(f"the {args.method.upper()} planner for {n_obs} obstacles ({args.precision})", f"run/{what}"):
             rows, paths = _run_paper(args, problems)
     if not args.json:
-        print(format_table(rows, _BEST_COLUMNS if args.planner == "best" else _COLUMNS))
+        cols = _BEST_COLUMNS if args.planner == "best" else _COLUMNS
+        if teams:  # a team's row: its status and steps, the least clearance of its robots, how many reached
+            cols = [*cols, "robots_reached", "min_separation"]
+        print(format_table(rows, cols))
     if args.path_out:
         write_paths(args.path_out, rows, paths)
         print(f"wrote {args.path_out}", file=sys.stderr)
     if args.plot:
-        if args.planner == "best":
-            label = "best"
-        else:
-            label = args.method.upper() + ("" if args.method == "tapf" or not args.no_aux else " (no v)")
-        plotting.save(plotting.paths_figure(problems, [{label: t} for t in paths]), args.plot)
+        _plot(args, problems, rows, paths, animate)
         print(f"wrote {args.plot}", file=sys.stderr)
     return 0
 
 
+def _plot(args, problems, rows, paths, animate: bool) -> None:
+    """The figure (or animation) of ``--plot``; a team's or a moving world's in one panel of its own."""
+    if animate or any(isinstance(p, TeamProblem) or p.env.moving for p in problems):
+        prob, row = problems[0], rows[0]
+        robot_paths = row.get("_robot_paths", [paths[0]])
+        if isinstance(prob, TeamProblem):
+            starts, goals, radii = (np.asarray(x) for x in prob.team)
+        else:
+            starts, goals = np.asarray(prob.start)[None], np.asarray(prob.env.goal)[None]
+            radii = np.atleast_1d(np.asarray(prob.env.robot_radius))
+        dt = 1.0 if prob.env.dt is None else float(prob.env.dt)
+        title = f"{prob.name}: {row['status']}"
+        if animate:
+            plotting.save_animation(prob.env, robot_paths, np.asarray(radii), starts, goals, args.plot, dt, title)
+        else:
+            fig = plotting.motion_figure(prob.env, robot_paths, np.asarray(radii), starts, goals, dt, title)
+            plotting.save(fig, args.plot)
+        return
+    if args.planner == "best":
+        label = "best"
+    else:
+        label = args.method.upper() + ("" if args.method == "tapf" or not args.no_aux else " (no v)")
+    plotting.save(plotting.paths_figure(problems, [{label: t} for t in paths]), args.plot)
+
+
 def write_paths(path, rows: list[dict], paths: list[np.ndarray]) -> None:
-    """Each row's path ((P, 2) points; point 0 the start) to ``path``, .csv or .json, written whole or not at all."""
+    """Each row's path ((P, 2) points; point 0 the start) to ``path``, .csv or .json, written whole or not at all.
+
+    A team's row gives one path per robot, named ``<name>/robot<i>``."""
     path = Path(path)
+    flat_rows, flat_paths = [], []
+    for r, p in zip(rows, paths):
+        for i, rp in enumerate(r.get("_robot_paths", [])):
+            status = r["robots"][i]["status"]
+            flat_rows.append({"config": r["config"], "name": f"{r['name']}/robot{i}", "status": status})
+            flat_paths.append(rp)
+        if "_robot_paths" not in r:
+            flat_rows.append(r)
+            flat_paths.append(p)
+    rows, paths = flat_rows, flat_paths
     if path.suffix.lower() == ".json":
         out = [
             {
@@ -181,6 +239,13 @@ def _run_paper(args, problems):
     n_obs = max(int(np.shape(p.env.obstacles)[0]) for p in problems)
     rows, paths = [], []
     for path, prob in zip(args.configs, problems):
+        if isinstance(prob, TeamProblem):
+            row, robot_paths = _run_team(args, path, prob)
+            rows.append(row)
+            paths.append(robot_paths[0])
+            if args.json:
+                print(dumps({k: v for k, v in row.items() if not k.startswith("_")}), flush=True)
+            continue
         opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps)
         env = pad_env(prob.env, n_obs)  # one compile for all the configs (padding changes no result)
         if args.plot or args.path or args.path_out:  # buffers sized to the run, not to max_steps
@@ -204,10 +269,57 @@ def _run_paper(args, problems):
             if args.path:
                 row["path"] = traj.tolist()
                 row["length"] = finite_or_none(polyline_length(jnp.asarray(traj), len(traj)))
+                if prob.env.moving:  # the time of each point, in the unit of the discs' velocities and times
+                    row["t"] = _times(len(traj), prob.env)
         rows.append(row)
         if args.json:
             print(dumps(row), flush=True)
     return rows, paths
+
+
+def _times(n: int, env) -> list[float]:
+    dt = 1.0 if env.dt is None else float(env.dt)
+    return [i * dt for i in range(n)]
+
+
+def _run_team(args, path, prob: TeamProblem) -> tuple[dict, list[np.ndarray]]:
+    """One team config: its JSON row (team status, steps, least robot-robot separation, per robot its
+    status, steps, least clearance, final point, and with ``--path`` its path and times) and the robots'
+    paths (each up to its own last step; ``_robot_paths`` in the row, for the figure and ``--path-out``)."""
+    record = bool(args.plot or args.path or args.path_out)
+    opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps, record=record)
+    try:
+        res = plan_team(prob.team, prob.params, prob.env, opts)
+    except ValueError as err:
+        raise UsageError(f"{path}: {err}") from None
+    robots, robot_paths = [], []
+    for i in range(prob.team.starts.shape[0]):
+        rec = result_record(res.robots, i)
+        if res.trajectory is not None:
+            own = np.asarray(res.trajectory[: int(res.robots.steps[i]) + 1, i])
+            robot_paths.append(own)
+            if args.path:
+                rec["path"] = own.tolist()
+                rec["t"] = _times(len(own), prob.env)
+                rec["length"] = finite_or_none(polyline_length(jnp.asarray(own), len(own)))
+        robots.append(rec)
+    clear = [r["min_clearance"] for r in robots if r["min_clearance"] is not None]
+    row = {
+        "config": str(path),
+        "name": prob.name,
+        "method": args.method,
+        "aux": not args.no_aux,
+        "precision": args.precision,
+        "status": Status(int(res.status)).label,
+        "steps": int(res.steps),
+        "robots_reached": sum(r["status"] == "reached" for r in robots),
+        "min_separation": finite_or_none(res.min_separation),
+        "min_clearance": min(clear) if clear else None,
+        "robots": robots,
+    }
+    if robot_paths:
+        row["_robot_paths"] = robot_paths
+    return row, robot_paths or [np.asarray(prob.team.starts[:1])]
 
 
 def plan_best(problems, precision: str, margin: float | None = None):
