@@ -11,10 +11,14 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import jax
 import numpy as np
+from matplotlib import animation
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from . import potentials
 from .io.atomic import atomic_path
 from .sweep.stats import aggregate as aggregate
 
@@ -333,8 +337,6 @@ ANIMATION_SUFFIXES = (".gif", ".mp4")
 def animation_writer(path):
     """The matplotlib writer for ``path``: Pillow for .gif, ffmpeg for .mp4; ValueError (one line) for
     another suffix or an .mp4 without ffmpeg on the PATH."""
-    from matplotlib import animation
-
     suffix = Path(path).suffix.lower()
     if suffix == ".gif":
         return animation.PillowWriter(fps=20)
@@ -347,13 +349,9 @@ def animation_writer(path):
 
 def disc_places(env, times: np.ndarray) -> np.ndarray:
     """(T, N, 2) disc centres of ``env`` at ``times`` (T,) (the static centres repeated in a static world)."""
-    from . import potentials
-
     times = np.asarray(times, float)
     if not getattr(env, "moving", False):
         return np.broadcast_to(np.asarray(env.obstacles, float), (len(times), *np.shape(env.obstacles)))
-    import jax
-
     return np.asarray(jax.vmap(lambda t: potentials.positions_at(env, t))(np.asarray(times, env.obstacles.dtype)))
 
 
@@ -401,9 +399,6 @@ def save_animation(env, paths, radii, starts, goals, path, dt: float = 1.0, titl
     """Animates robots (``paths``: one (K_r, 2) per robot, held at its last point) among ``env``'s discs
     (where they are at each step's time, ``dt`` per step) to ``path`` (.gif or .mp4, :func:`animation_writer`),
     atomically; at most ``frames`` frames (every k-th step)."""
-    from matplotlib import animation
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
     writer = animation_writer(path)
     paths = [np.asarray(p, float) for p in paths]
     n_steps = max(len(p) for p in paths)
