@@ -629,6 +629,9 @@ register_method(
     )
 )
 # Velocity-aware I-APF+ among moving discs (docs/dynamic.md): a disc coming at the robot repels from
-# farther, by its braking distance at this deceleration (distance per time^2, in the unit of the velocities).
-APPROACH = 0.5
+# farther, by its braking distance at this deceleration (distance per time^2, in the unit of the velocities):
+# a disc coming at 0.05 counts 0.625 nearer. Chosen on training worlds (motion_worlds' crossing, oncoming
+# and gate, seed 2026, 40 each, robot speed 0.1): 0.0005-0.008 tried, 0.002 reached 114 of 120 (the
+# earlier 0.5, a braking distance of at most 0.01 there, 99 of 120, as I-APF+ without the term).
+APPROACH = 0.002
 register_method(dataclasses.replace(METHODS["iapf_plus"], name="iapf_dynamic", approach=APPROACH))
