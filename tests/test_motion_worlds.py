@@ -81,3 +81,50 @@ def test_stacked_moving_worlds_of_a_family():
     n = max(len(w.obstacles) for w in ws)
     env = stack_envs([pad_env(w.env(F64), n) for w in ws])
     assert env.obstacles.shape == (3, n, 2) and env.waypoints.shape[:2] == (3, n)
+
+
+def test_suite_generate_writes_configs_that_are_the_worlds(tmp_path, capsys):
+    from iapf_jax import cli
+    from iapf_jax.io.motion_suite import read_motion_suite
+
+    out = tmp_path / "moving"
+    assert cli.main(["suite", "generate", "--family", "moving", "--n", "2", "--seed", "9", "--robots", "6",
+                     "--out", str(out), "--no-progress"]) == 0  # fmt: skip
+    problems, index = read_motion_suite(out, F64)
+    worlds = generate_motion(list(MOTION_FAMILIES), 2, 9, 6)
+    assert list(index["name"]) == [w.name for w in worlds] and len(problems) == 12
+    for w, prob, straight, lower in zip(worlds, problems, index["straight"], index["time_lower"]):
+        assert isinstance(prob, TeamProblem) == w.team
+        np.testing.assert_array_equal(straight, w.straight)
+        assert lower == w.time_lower.max()
+        if w.team:
+            for got, want in zip(prob.team, (w.starts, w.goals, w.radii)):
+                np.testing.assert_array_equal(np.asarray(got), want)
+        else:
+            np.testing.assert_array_equal(np.asarray(prob.start), w.starts[0])
+        for t in (0.0, 37.5, 400.0):  # the discs are where the generator put them (the config lists static first)
+            got = np.asarray(positions_at(prob.env, F64(t)))
+            want = np.asarray(positions_at(w.env(F64), F64(t)))
+            np.testing.assert_allclose(np.sort(got, axis=0), np.sort(want, axis=0), rtol=0, atol=1e-12)
+    assert cli.main(["run", str(out / index["file"][0]), "--method", "iapf_dynamic", "--json"]) == 0
+    assert '"status"' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["--family", "crossing,u_trap"], "suites of their own"),
+        (["--family", "u_trap", "--robots", "8"], "--robots"),
+        (["--family", "swap_circle", "--robots", "3"], "4-32"),
+        (["--family", "crossing", "--robots", "8"], "--robots"),
+        (["--family", "gate", "--robot-radius", "0.3"], "--robot-radius"),
+        (["--family", "nope"], "unknown family"),
+    ],
+)
+def test_suite_generate_refuses_bad_moving_requests(tmp_path, capsys, args, says):
+    from iapf_jax import cli
+
+    out = tmp_path / "s"
+    assert cli.main(["suite", "generate", *args, "--n", "1", "--seed", "1", "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and not out.exists()

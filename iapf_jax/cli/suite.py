@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sys
 
+from ..io.motion_suite import write_motion_suite
 from ..io.suite import write_suite
+from ..motion_worlds import MOTION_FAMILIES, generate_motion
 from ..shortest import DEFAULT_SIDES, MAX_SIDES, GeometryUnavailable, require_geometry
 from ..worlds import FAMILIES, MAX_SEED, generate
 from .common import UsageError, add_cache, check_output_path, parent
@@ -29,12 +31,16 @@ def add_parser(sub) -> None:
         action="append",
         required=True,
         metavar="NAME[,NAME...]",
-        help=f"a family (repeatable, or comma-separated; 'all' for every one): {', '.join(FAMILIES)}",
+        help=f"a family (repeatable, or comma-separated; 'all' for every static one): {', '.join(FAMILIES)}; "
+        f"worlds that move ('moving' for every one; a suite of their own): {', '.join(MOTION_FAMILIES)}",
     )
     g.add_argument("--n", type=int, required=True, help="worlds per family")
     g.add_argument("--seed", type=int, required=True, help="seed (world i of a family is the same for any --n)")
     g.add_argument("--out", required=True, metavar="DIR", help="the suite folder to create (new or empty)")
     g.add_argument("--robot-radius", type=float, default=None, help="overrides each family's robot radius")
+    g.add_argument(
+        "--robots", type=int, default=None, help="robots per team world (4-32; default: each team family's own)"
+    )
     g.add_argument(
         "--sides", type=int, default=DEFAULT_SIDES, help="polygon sides of the shortest-path bounds (%(default)s)"
     )
@@ -54,14 +60,19 @@ def parse_families(values: list[str]) -> list[str]:
     names: list[str] = []
     for v in values:
         for name in filter(None, (s.strip() for s in v.split(","))):
-            if name == "all":
-                names += [n for n in FAMILIES if n not in names]
-            elif name not in FAMILIES:
-                raise UsageError(f"--family {name}: unknown family (families: {', '.join(FAMILIES)}, all)")
+            if name in ("all", "moving"):
+                names += [n for n in (FAMILIES if name == "all" else MOTION_FAMILIES) if n not in names]
+            elif name not in FAMILIES and name not in MOTION_FAMILIES:
+                known = ", ".join([*FAMILIES, "all", *MOTION_FAMILIES, "moving"])
+                raise UsageError(f"--family {name}: unknown family (families: {known})")
             elif name not in names:
                 names.append(name)
     if not names:
         raise UsageError("--family: no family named")
+    moving = [n for n in names if n in MOTION_FAMILIES]
+    if moving and len(moving) != len(names):
+        static = next(n for n in names if n in FAMILIES)
+        raise UsageError(f"--family: {static} (static) and {moving[0]} (moving) go in suites of their own")
     return names
 
 
@@ -76,6 +87,10 @@ def main_generate(args) -> int:
     if not 8 <= args.sides <= MAX_SIDES:
         raise UsageError(f"--sides {args.sides}: must be >= 8 and <= {MAX_SIDES}")
     check_output_path(args.out, "--out", folder=True)
+    if families[0] in MOTION_FAMILIES:
+        return _generate_moving(args, families)
+    if args.robots is not None:
+        raise UsageError("--robots: goes with the team families (" + ", ".join(_teams()) + ")")
     if not args.no_shortest:
         try:
             require_geometry()
@@ -96,9 +111,38 @@ def main_generate(args) -> int:
     return 0
 
 
+def _teams() -> list[str]:
+    return [n for n, f in MOTION_FAMILIES.items() if f.team]
+
+
+def _generate_moving(args, families: list[str]) -> int:
+    """``suite generate`` of moving and team families (:mod:`iapf_jax.io.motion_suite`)."""
+    if args.robot_radius is not None:
+        raise UsageError("--robot-radius: the moving families draw their robots' radii")
+    teams = [f for f in families if MOTION_FAMILIES[f].team]
+    if args.robots is not None:
+        if not teams:
+            raise UsageError("--robots: goes with the team families (" + ", ".join(_teams()) + ")")
+        if not 4 <= args.robots <= 32:
+            raise UsageError(f"--robots {args.robots}: teams of 4-32 robots")
+    total = len(families) * args.n
+    worlds = generate_motion(families, args.n, args.seed, args.robots)
+    with bar(total, wanted(args), "world") as pb:
+        try:
+            index = write_motion_suite(worlds, args.out, args.format, lambda done, _s: pb.update(done - pb.n))
+        except FileExistsError as err:
+            raise UsageError(f"--out {err}") from None
+    print(f"wrote {total:,} worlds ({', '.join(families)}) and {index}", file=sys.stderr)
+    return 0
+
+
 def main_families(args) -> int:
-    width = max(map(len, FAMILIES))
+    width = max(map(len, [*FAMILIES, *MOTION_FAMILIES]))
     for f in FAMILIES.values():
         robot = f" (robot radius {f.robot_radius})" if f.robot_radius else ""
         print(f"{f.name:<{width}}  {f.doc}{robot}")
+    print("moving (a suite of their own; 'moving' names them all):")
+    for m in MOTION_FAMILIES.values():
+        team = f" (team, {m.robots} robots by default; --robots 4-32)" if m.team else " (one robot)"
+        print(f"{m.name:<{width}}  {m.doc}{team}")
     return 0

@@ -6,7 +6,7 @@ Imports the numerical core, never the command line.
 import importlib
 
 # The submodules, loaded on first use (``iapf_jax.io.config.load_config``).
-SUBMODULES = ("atomic", "config", "manifest", "store", "suite", "tables")
+SUBMODULES = ("atomic", "config", "manifest", "motion_suite", "store", "suite", "tables")
 
 
 def __getattr__(name: str):

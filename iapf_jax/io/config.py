@@ -426,9 +426,11 @@ def given_gains(path: str | Path) -> list[str]:
     return [k for k in GAINS if isinstance(par, Mapping) and k in par]
 
 
-def dump_config(problem: Problem) -> str:
-    """The TOML text of a :class:`Problem` (inverse of :func:`load_config`)."""
+def dump_config(problem: Problem | TeamProblem) -> str:
+    """The TOML text of a :class:`Problem` (inverse of :func:`load_config`) or of a
+    :class:`~iapf_jax.team.TeamProblem` (its ``[[robots]]``; inverse of :func:`load_team_or_config`)."""
     env = problem.env
+    team = problem.team if isinstance(problem, TeamProblem) else None
     fl = lambda v: repr(float(v))  # noqa: E731
     pair = lambda p: f"[{fl(p[0])}, {fl(p[1])}]"  # noqa: E731
     centres, radii = np.asarray(env.obstacles, float), np.asarray(env.obstacle_radius, float)
@@ -459,18 +461,29 @@ def dump_config(problem: Problem) -> str:
     obs = []
     for (x, y), rad in zip(centres[static].tolist(), radii[static].tolist()):
         obs.append(f"[{x!r}, {y!r}]" if rad == 0 else f"[{x!r}, {y!r}, {rad!r}]")
+    if team is None:
+        assert isinstance(problem, Problem)
+        ends = [
+            f"start = [{fl(problem.start[0])}, {fl(problem.start[1])}]",
+            f"goal = [{fl(env.goal[0])}, {fl(env.goal[1])}]",
+        ]
+        robots: list[str] = []
+    else:
+        ends, robots = [], []
+        for s, g, r in zip(*(np.asarray(x, float) for x in team)):
+            robots += ["", "[[robots]]", f"start = {pair(s)}", f"goal = {pair(g)}", f"radius = {fl(r)}"]
     lines = [
         "[env]",
-        f"start = [{fl(problem.start[0])}, {fl(problem.start[1])}]",
-        f"goal = [{fl(env.goal[0])}, {fl(env.goal[1])}]",
+        *ends,
         f"obstacles = [{', '.join(obs)}]",
-        f"robot_radius = {fl(env.robot_radius)}",
+        *([f"robot_radius = {fl(env.robot_radius)}"] if team is None else []),
         *moving_lines,
         "",
         "[params]",
         *(f"{k} = {fl(getattr(problem.params, k))}" for k in Params._fields),
         f"max_steps = {problem.max_steps}",
         *([f"dt = {fl(1.0 if env.dt is None else env.dt)}"] if moving_lines else []),
+        *robots,
         "",
     ]
     return "\n".join(lines)

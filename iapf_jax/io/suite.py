@@ -43,6 +43,7 @@ __all__ = [
     "remove_stale_folders",
     "world_problem",
     "world_toml",
+    "write_folder",
     "write_suite",
 ]
 
@@ -155,10 +156,6 @@ def index_row(world: World, file: str, shortest: ShortestPath | None) -> dict:
     }
 
 
-def _columns(rows: list[dict]) -> dict[str, np.ndarray]:
-    return {k: np.array([r[k] for r in rows]) for k in INDEX_COLUMNS}
-
-
 def write_suite(
     worlds: Iterable[World],
     out,
@@ -177,10 +174,31 @@ def write_suite(
       fmt: index format (``"parquet"`` or ``"csv"``; default parquet).
       progress: called as ``progress(worlds_done, seconds)`` after each world.
     """
+    params, max_steps = default_problem_settings()
+
+    def entries():
+        for world in worlds:
+            sp = (
+                shortest_path(world.start, world.goal, world.obstacles, world.robot_radius, sides) if shortest else None
+            )
+            rel = f"{WORLDS}/{world.name}.toml"
+            yield rel, world_toml(world, params, max_steps, sp, sides), index_row(world, rel, sp)
+
+    return write_folder(out, entries(), INDEX_COLUMNS, fmt, progress)
+
+
+def write_folder(
+    out,
+    entries: Iterable[tuple[str, str, dict]],
+    columns,
+    fmt: str | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> Path:
+    """Writes a suite folder ``out`` (new or empty) whole or not at all: each entry's text at its relative
+    path and its row in the index table (``columns``, in order); returns the index table's path."""
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise FileExistsError(f"{out}: exists and is not an empty folder (pick a new --out)")
-    params, max_steps = default_problem_settings()
     ext = ".csv" if fmt == "csv" else ".parquet"
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -189,18 +207,14 @@ def write_suite(
     t0 = time.perf_counter()
     try:
         rows = []
-        for k, world in enumerate(worlds):
-            sp = None
-            if shortest:
-                sp = shortest_path(world.start, world.goal, world.obstacles, world.robot_radius, sides)
-            rel = f"{WORLDS}/{world.name}.toml"
-            (tmp / rel).write_text(world_toml(world, params, max_steps, sp, sides))
-            rows.append(index_row(world, rel, sp))
+        for k, (rel, text, row) in enumerate(entries):
+            (tmp / rel).write_text(text)
+            rows.append(row)
             if progress:
                 progress(k + 1, time.perf_counter() - t0)
         if not rows:
             raise ValueError("no worlds to write")
-        write_table(_columns(rows), tmp / f"{INDEX_STEM}{ext}", fmt)
+        write_table({c: np.array([r[c] for r in rows]) for c in columns}, tmp / f"{INDEX_STEM}{ext}", fmt)
         if out.exists():
             out.rmdir()
         os.replace(tmp, out)
