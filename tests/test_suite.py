@@ -12,6 +12,7 @@ from iapf_jax import cli
 from iapf_jax.io.config import ConfigError, load_config, problem_from_dict
 from iapf_jax.io.suite import INDEX_COLUMNS, load_world, read_suite, write_suite
 from iapf_jax.io.tables import read_table
+from iapf_jax.motion_worlds import MOTION_FAMILIES
 from iapf_jax.worlds import CLEARANCE, FAMILIES, World, generate, generate_world
 
 HAS_GEOMETRY = all(__import__("importlib").util.find_spec(m) for m in ("shapely", "networkx"))
@@ -140,8 +141,10 @@ def test_cli_generate_rejects_bad_input_in_one_line(tmp_path, capsys, argv, mess
 
 def test_cli_families_lists_every_family(capsys):
     assert cli.main(["suite", "families"]) == 0
-    out = capsys.readouterr().out
-    assert [line.split()[0] for line in out.splitlines()] == list(FAMILIES)
+    lines = capsys.readouterr().out.splitlines()
+    cut = next(i for i, line in enumerate(lines) if line.startswith("moving"))
+    assert [line.split()[0] for line in lines[:cut]] == list(FAMILIES)
+    assert [line.split()[0] for line in lines[cut + 1 :]] == list(MOTION_FAMILIES)
 
 
 def test_world_equality_is_by_value():
