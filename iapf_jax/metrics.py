@@ -14,11 +14,16 @@ the way, metrics that are continuous in the gains and the start point:
   (s runs from 1 to 0 as one more step is needed) and differentiable between
   such points. Without arrival it is ``d_trav + (e_rg - tol)``: the length
   walked plus the straight way left to the circle.
+``arrival_time``
+  the time at that crossing, ``(K - 1 + s) dt`` for a run that reached in K
+  moves (``dt`` the world's time step, 1 in a static world), else ``(K +
+  (e_rg - tol) / c) dt``: the time to goal, continuous in the same way.
 ``final_distance``
   |q_K - q_g| (eq 24's E_rg), differentiable while the step count is fixed.
 ``soft_clearance``
   a soft minimum, ``-tau log sum exp(-d / tau)``, of the surface distances d
-  (less the robot radius) over every visited point and every obstacle. It is
+  (less the robot radius) over every visited point and every obstacle (among
+  moving discs: where they are at the point's time). It is
   never above the hard ``min_clearance`` and at most ``tau log(#terms)`` below.
 ``reach_margin`` and ``reached_soft``
   ``tol - d_miss`` and its smooth indicator ``sigmoid(reach_margin /
@@ -41,6 +46,7 @@ masked branch is masked at its input, so the gradients stay finite.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Literal, NamedTuple
 
 import jax
@@ -50,18 +56,27 @@ from . import potentials as pot
 from .loops import run_loop
 from .planner import check_inputs, is_running, make_stepper
 from .programs import stored_jit
+from .team import Team, plan_team
 from .types import Array, Env, Options, Params, Status, as_dtype, literal_values
 
 __all__ = [
     "Metrics",
     "SmoothMetric",
     "Smoothing",
+    "TeamMetric",
+    "TeamMetrics",
     "metric_grad",
     "path_metrics",
+    "team_metric_grad",
+    "team_metrics",
 ]
 
 # The fields of Metrics that have a useful derivative.
-SmoothMetric = Literal["arrival_length", "final_distance", "soft_clearance", "reach_margin", "reached_soft"]
+SmoothMetric = Literal[
+    "arrival_length", "arrival_time", "final_distance", "soft_clearance", "reach_margin", "reached_soft"
+]
+# The differentiable fields of TeamMetrics (team_metric_grad).
+TeamMetric = Literal["time_to_goal", "mean_arrival_time", "soft_separation"]
 
 
 class Smoothing(NamedTuple):
@@ -83,6 +98,7 @@ class Metrics(NamedTuple):
 
     Attributes:
       arrival_length: path length to the tolerance circle (smooth; see module).
+      arrival_time: the time at that point (smooth; see module).
       final_distance: |q_end - q_g| (E_rg).
       soft_clearance: soft minimum clearance along the path (<= min_clearance).
       reach_margin: tol - d_miss (see the module docstring; > 0: got inside).
@@ -94,6 +110,7 @@ class Metrics(NamedTuple):
     """
 
     arrival_length: Array
+    arrival_time: Array
     final_distance: Array
     soft_clearance: Array
     reach_margin: Array
@@ -111,6 +128,8 @@ def _soft_add(a: Array, b: Array, tau) -> Array:
 
 def _point_soft_clearance(q: Array, env: Env, tau) -> Array:
     d = pot.surface_distances(q, env) - env.robot_radius
+    if env.obstacle_mask is not None:  # padding: no term
+        d = jnp.where(env.obstacle_mask, d, jnp.inf)
     return -tau * jax.nn.logsumexp(-d / tau)
 
 
@@ -154,10 +173,12 @@ def path_metrics(
     has_obstacles = env.obstacles.shape[0] > 0
     stepper = make_stepper(params, env, options)
 
-    def soft_clear_at(q):
+    dt = (jnp.asarray(1.0, start.dtype) if env.dt is None else env.dt) if env.moving else jnp.asarray(1.0, start.dtype)
+
+    def soft_clear_at(q, steps):
         if not has_obstacles:
             return jnp.asarray(jnp.inf, q.dtype)
-        return _point_soft_clearance(q, env, tau_c)
+        return _point_soft_clearance(q, pot.at_time(env, steps.astype(q.dtype) * dt) if env.moving else env, tau_c)
 
     def body(carry):
         st, acc = carry
@@ -167,11 +188,15 @@ def path_metrics(
         q = st_new.q
         soft_clear = acc.soft_clear
         if has_obstacles:
-            soft_clear = jnp.where(moved, _soft_add(acc.soft_clear, soft_clear_at(q), tau_c), acc.soft_clear)
+            soft_clear = jnp.where(
+                moved, _soft_add(acc.soft_clear, soft_clear_at(q, st_new.steps), tau_c), acc.soft_clear
+            )
         soft_goal = jnp.where(moved, _soft_add(acc.soft_goal, pot.safe_norm(q - env.goal), tau_g), acc.soft_goal)
         return st_new, _Acc(prev=jnp.where(moved, st.q, acc.prev), soft_clear=soft_clear, soft_goal=soft_goal)
 
-    acc0 = _Acc(prev=start, soft_clear=soft_clear_at(start), soft_goal=pot.safe_norm(start - env.goal))
+    acc0 = _Acc(
+        prev=start, soft_clear=soft_clear_at(start, jnp.zeros((), jnp.int32)), soft_goal=pot.safe_norm(start - env.goal)
+    )
     carry = (stepper.init(start), acc0)
     st, acc = run_loop(body, carry, lambda c: is_running(c[0]), options)
     res = stepper.finish(st)
@@ -192,12 +217,15 @@ def path_metrics(
         st.d_trav - (1.0 - frac) * seg_len,
         st.d_trav + jnp.maximum(res.e_rg - params.tol, 0.0),
     )
+    k = st.steps.astype(start.dtype)
+    arrival_t = jnp.where(reached, k - 1.0 + frac, k + jnp.maximum(res.e_rg - params.tol, 0.0) / params.c) * dt
     # d_miss: the goal's distance to the line of the last move (reached), else soft min
     cross = seg[0] * w[1] - seg[1] * w[0]
     line_dist = pot.safe_mask(ok, lambda d: jnp.abs(cross) / d, seg_len)
     margin = params.tol - jnp.where(ok, line_dist, acc.soft_goal)
     return Metrics(
         arrival_length=arrival,
+        arrival_time=arrival_t,
         final_distance=res.e_rg,
         soft_clearance=acc.soft_clear,
         reach_margin=margin,
@@ -244,3 +272,98 @@ def metric_grad(
         return value, g_p, g_x
     value, (g_p, g_x) = jax.value_and_grad(f, argnums=(0, 1))(params, start)
     return value, g_p, g_x
+
+
+class TeamMetrics(NamedTuple):
+    """Smooth and exact metrics of one team run (:func:`team_metrics`).
+
+    Attributes:
+      arrival_time: (R,) each robot's time at its tolerance circle (as :class:`Metrics`'
+        ``arrival_time``: the crossing of its last move, ``(j - 1 + s) dt`` for the team step j it got
+        inside at; a robot that did not arrive: the team's steps plus its distance left over c).
+      time_to_goal: () the last robot's arrival time (the team's time to goal).
+      mean_arrival_time: () the robots' mean arrival time.
+      soft_separation: () a soft minimum (``Smoothing.clearance``) of the gaps between every two robots
+        at every team step (never above their least gap at the steps).
+      status: int32 team :class:`Status` (not differentiable).
+      steps: int32 team steps (not differentiable).
+      min_separation: () the exact least gap (swept, as :class:`~iapf_jax.team.TeamResult`).
+    """
+
+    arrival_time: Array
+    time_to_goal: Array
+    mean_arrival_time: Array
+    soft_separation: Array
+    status: Array
+    steps: Array
+    min_separation: Array
+
+
+@functools.partial(jax.jit, static_argnames="options")
+def team_metrics(
+    team: Team, params: Params, env: Env, options: Options = Options(), reach=None, smoothing: Smoothing = Smoothing()
+) -> TeamMetrics:
+    """Runs :func:`~iapf_jax.team.plan_team` (the same run: status and steps) and returns its
+    :class:`TeamMetrics`. Its loop is a ``while`` loop: differentiate in forward mode (``jax.jvp``,
+    ``jax.jacfwd``; :func:`team_metric_grad`). Discrete decisions (who waits, who arrives when) are
+    constant under differentiation."""
+    res = plan_team(team, params, env, dataclasses.replace(options, record=True), reach)
+    traj = res.trajectory  # (T, R, 2), padded with the last positions
+    assert traj is not None
+    dtype = traj.dtype
+    dt = (jnp.asarray(1.0, dtype) if env.dt is None else jnp.asarray(env.dt, dtype)) if env.moving else 1.0
+    goals, radii = jnp.asarray(team.goals, dtype), jnp.asarray(team.radii, dtype)
+    tol, c = jnp.asarray(params.tol, dtype), jnp.asarray(params.c, dtype)
+    idx = jnp.arange(traj.shape[0], dtype=jnp.int32)
+    valid = idx <= res.steps  # (T,)
+    dist = pot.norm2(traj[..., 0] - goals[:, 0], traj[..., 1] - goals[:, 1])  # (T, R)
+    inside = (dist <= tol) & valid[:, None]
+    reached = (res.robots.status == Status.REACHED) & jnp.any(inside, axis=0)
+    j = jnp.where(reached, jnp.argmax(inside, axis=0), 1)  # (R,) the first team step inside
+    robots = jnp.arange(traj.shape[1])
+    q1, q0 = traj[j, robots], traj[jnp.maximum(j - 1, 0), robots]  # (R, 2)
+    seg, w = q1 - q0, q0 - goals
+    dd, wd, ww = jnp.sum(seg * seg, -1), jnp.sum(w * seg, -1), jnp.sum(w * w, -1)
+    disc = wd * wd - dd * (ww - tol**2)
+    ok = reached & (dd > 0) & (disc >= 0)
+    root = pot.safe_mask(ok, jnp.sqrt, disc)
+    frac = jnp.where(ok, jnp.clip(pot.safe_mask(ok, lambda d: (-wd - root) / d, dd, fill=1.0), 0.0, 1.0), 1.0)
+    left = jnp.maximum(dist[res.steps] - tol, 0.0)
+    arrival = jnp.where(reached, (j.astype(dtype) - 1.0 + frac) * dt, (res.steps.astype(dtype) + left / c) * dt)
+    a, b = jnp.triu_indices(traj.shape[1], 1)
+    gaps = pot.norm2(traj[:, a, 0] - traj[:, b, 0], traj[:, a, 1] - traj[:, b, 1]) - radii[a] - radii[b]  # (T, P)
+    tau = jnp.asarray(smoothing.clearance, dtype)
+    gaps = jnp.where(valid[:, None], gaps, jnp.inf)
+    soft = -tau * jax.nn.logsumexp(-gaps / tau) if a.shape[0] else jnp.asarray(jnp.inf, dtype)
+    return TeamMetrics(
+        arrival_time=arrival,
+        time_to_goal=jnp.max(arrival),
+        mean_arrival_time=jnp.mean(arrival),
+        soft_separation=soft,
+        status=res.status,
+        steps=res.steps,
+        min_separation=res.min_separation,
+    )
+
+
+def team_metric_grad(
+    metric: TeamMetric,
+    team: Team,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    reach=None,
+    smoothing: Smoothing = Smoothing(),
+) -> tuple[Array, Params]:
+    """Value and gradient (forward mode, ``jax.jacfwd``) of one :class:`TeamMetrics` field with respect to
+    the gains (a :class:`Params`, c and tol included)."""
+    if metric not in literal_values(TeamMetric):
+        raise ValueError(
+            f"not a differentiable team metric: {metric!r} (one of {', '.join(literal_values(TeamMetric))})"
+        )
+
+    def f(p):
+        return getattr(team_metrics(team, p, env, options, reach, smoothing), metric)
+
+    params = Params(*(jnp.asarray(x, team.starts.dtype) for x in params))
+    return f(params), jax.jacfwd(f)(params)
