@@ -123,11 +123,12 @@ def make_team(starts, goals, radii=0.0, env: Env | None = None, dtype=None) -> T
 
 
 def _world_of(env_t: Env, team: Team, positions: Array, r: Array, reach: Array) -> Env:
-    """The static world robot ``r`` sees: ``env_t``'s discs and the other robots as discs of their radii
-    plus ``reach`` (the robot's and the other's moves in one step: 2 c). Its robot
-    radius is -inf: the one-robot clearance test is off, the team's swept test (true radii) decides."""
+    """The static world robot ``r`` sees: ``env_t``'s discs grown by its own radius (its centre keeps off
+    them as a point robot's keeps off the discs) and the other robots as discs of their radii plus
+    ``reach`` (the robot's and the other's moves in one step: 2 c). Its robot radius is -inf: the
+    one-robot clearance test is off, the team's swept test (true radii) decides."""
     n = env_t.obstacles.shape[0]
-    radius = jnp.broadcast_to(jnp.asarray(env_t.obstacle_radius, positions.dtype), (n,))
+    radius = jnp.broadcast_to(jnp.asarray(env_t.obstacle_radius, positions.dtype), (n,)) + team.radii[r]
     mask = jnp.ones((n,), bool) if env_t.obstacle_mask is None else env_t.obstacle_mask
     others = jnp.arange(positions.shape[0], dtype=jnp.int32) != r
     return Env(
