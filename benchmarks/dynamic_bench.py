@@ -13,8 +13,9 @@ One robot among moving discs (``crossing``, ``oncoming``, ``gate``), rows:
 * ``iapf``: the paper's I-APF with E6's gains (c and tol as above);
 * ``iapf_plus``, ``iapf_dynamic`` (the velocity-aware method): ``Params(c=0.1, tol=0.05)``;
   these three: every world of a family in one ``vmap``, one device, compile apart, median of repeats;
-* ``static_replan``: today's ``--planner best`` on the world frozen at the time, replanned every 10 steps
-  (all worlds in one call), the path followed at c per step: the static planner used as a replanner.
+* ``static_replan``: ``plan_portfolio`` (what ``--planner best`` runs, here in float64) on the world
+  frozen at the time, replanned every 10 steps (all worlds in one call), the path followed at c per step:
+  the static planner used as a replanner.
 
 Teams (``swap_circle`` R = 4, 8, 16; ``corridor_pass`` and ``team_clutter`` R = 8, 16), rows:
 
@@ -139,7 +140,6 @@ def summary(rows: list[dict], seconds: float, cores: int = 1) -> dict:
         "min_gap_p10": float(np.percentile([r["min_gap"] for r in rows], 10)),
         "plans_per_s_per_core": len(rows) / seconds / cores,
         "sim_time_per_s_per_core": sum(r["sim_time"] for r in rows) / seconds / cores,
-        "team_steps_per_s_per_core": sum(r["steps"] for r in rows) / seconds / cores,
         "cores": cores,
     }
 

@@ -10,8 +10,8 @@ One robot among moving discs (the static suite's field: start on x = 0, goal
 on x = 10, 10 x 10):
 
 * ``crossing``: 3-6 discs crossing the start-goal line about when a robot on
-  the straight line would be there (0.2-0.6 times the robot's speed), plus 2
-  static discs;
+  the straight line would be there (across it at 0.2-0.6 times the robot's
+  speed, drifting along it at up to 0.1 times), plus 2 static discs;
 * ``oncoming``: a corridor of static discs along the line and 2-4 discs
   coming down it the other way (0.2-0.5 times the robot's speed), on
   alternate sides of its middle;
@@ -30,8 +30,9 @@ Teams (R robots, 4-32; radius 0.15-0.2):
 Guarantees (checked at every step time up to :data:`HORIZON`, a drawn world
 that breaks one is drawn again): every start clear of every disc surface by
 :data:`~iapf_jax.worlds.CLEARANCE` (robot radius included) at t = 0, every
-goal clear of every disc's whole track; robots clear of each other by 0.1 at
-their starts and at their goals. Bounds per robot: the straight line
+goal clear of every disc's track from its robot's straight-line time on (no
+robot can be there sooner); robots clear of each other by 0.1 at their starts
+and at their goals. Bounds per robot: the straight line
 ``|goal - start|`` (a lower bound on any path's length) and the straight-line
 time ``|goal - start| / SPEED`` (a lower bound on the time to goal; no
 tighter time-optimal bound is computed).
@@ -75,7 +76,7 @@ class MovingWorld:
     """One generated world that moves (NumPy arrays; :meth:`env`, :meth:`team`, :meth:`problem`).
 
     Attributes:
-      name: ``"<family>-r<R>-s<seed>-<index>"``.
+      name: ``"<family>-s<seed>-<index>"`` (a team's: ``"<family>-r<R>-s<seed>-<index>"``).
       family, seed, index: what it was drawn from.
       starts, goals: (R, 2) float64; radii: (R,).
       obstacles: (N, 3) ``[x, y, r]`` at t = 0 (static and moving discs).
@@ -248,7 +249,8 @@ def _gate(rng, n_robots):
     t = np.arange(n_pts) * period / 2 + rng.uniform(1.0, period / 2)  # the first turn, then every half period
     ys = np.where(np.arange(n_pts) % 2 == 0, hi, lo)
     static = _static(rng, 2)
-    discs = np.concatenate([wall, [[x0, lo, r]], static])  # the gate disc starts at the gap's lower side
+    y0 = hi - (hi - lo) * t[0] / (period / 2)  # on its way up at t = 0: every segment at one speed
+    discs = np.concatenate([wall, [[x0, y0, r]], static])
     n = len(discs)
     times, waypoints = np.zeros((n, n_pts + 1)), np.zeros((n, n_pts + 1, 2))
     for i in range(n):

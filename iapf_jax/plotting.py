@@ -389,7 +389,10 @@ def _draw_discs(ax, env, places, alpha: float, edge: bool = False) -> list:
     out = []
     for (x, y), r, ok in zip(places, rad, real):
         if ok:
-            c = Circle((x, y), max(r, 0.04), color="k", alpha=alpha, fill=not edge, ls="--" if edge else "-")
+            if edge:  # an outline (alpha would fade the edge too)
+                c = Circle((x, y), max(r, 0.04), fill=False, edgecolor="0.3", ls="--", lw=0.8)
+            else:
+                c = Circle((x, y), max(r, 0.04), color="k", alpha=alpha)
             ax.add_patch(c)
             out.append(c)
     return out

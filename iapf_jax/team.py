@@ -6,7 +6,7 @@
 world's discs where they are at that time, and the other robots as discs of
 their radii plus ``reach`` (default 2 c: its own move and theirs in the same
 step; with one c, robots of an 8-robot swap touched). A robot whose move
-would touch another robot's waits that step instead (a fixed-length step
+would touch another robot's or a disc waits that step instead (a fixed-length step
 cannot slow down: without it, 16-robot swaps touched in 44% of the worlds).
 Then every move is checked exactly against every disc's and every other
 robot's own move over the step (relative motion,
@@ -125,8 +125,10 @@ def make_team(starts, goals, radii=0.0, env: Env | None = None, dtype=None) -> T
 def _world_of(env_t: Env, team: Team, positions: Array, r: Array, reach: Array) -> Env:
     """The static world robot ``r`` sees: ``env_t``'s discs grown by its own radius (its centre keeps off
     them as a point robot's keeps off the discs) and the other robots as discs of their radii plus
-    ``reach`` (the robot's and the other's moves in one step: 2 c). Its robot radius is -inf: the
-    one-robot clearance test is off, the team's swept test (true radii) decides."""
+    ``reach`` (the robot's and the other's moves in one step: 2 c), not plus its own radius as well: on 16
+    training worlds per family (seed 2026) adding it reached 12-13 of 16 8-robot swaps against 15, and
+    0 of 16 corridor passes either way. Its robot radius is -inf: the one-robot clearance test is off, the
+    team's swept test (true radii) decides."""
     n = env_t.obstacles.shape[0]
     radius = jnp.broadcast_to(jnp.asarray(env_t.obstacle_radius, positions.dtype), (n,)) + team.radii[r]
     mask = jnp.ones((n,), bool) if env_t.obstacle_mask is None else env_t.obstacle_mask
@@ -170,6 +172,11 @@ def plan_team(team: Team, params: Params, env: Env, options: Options = Options()
     """
     if not isinstance(team, Team):
         raise ValueError(f"plan_team: team must be a Team (make_team), got {type(team).__name__}")
+    if pot.get_method(options.method).approach:
+        raise ValueError(
+            f"plan_team: method {options.method!r} is velocity-aware; a robot's world here is static at each "
+            "step (plan teams with iapf or iapf_plus)"
+        )
     check_params(params)
     check_env(env)
     as_start(team.starts[0])
@@ -221,23 +228,27 @@ def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) ->
 
         robots = jax.vmap(one)(ts.robots, ids)
         p1 = jnp.stack([robots.x, robots.y], axis=-1)
-        # a fixed-length step cannot slow down: a robot whose move would touch another's waits this step
-        # instead (its state as it was), once; the moves are then checked again, and a contact left is one
-        wait = jnp.min(_pair_gaps(p0, p1, team.radii), axis=1) <= 0
+
+        def disc_gaps(q1):  # every move against the discs' own moves over the step
+            if not (env.moving or env.obstacles.shape[0]):
+                return jnp.full((n_robots,), jnp.inf, dtype)
+            step = dt if dt is not None else jnp.zeros((), dtype)  # a static world: the discs stay at t = 0
+            t0, t1 = ts.steps.astype(dtype) * step, (ts.steps + 1).astype(dtype) * step
+            return jax.vmap(lambda a, b, rad: pot.swept_clearance(a[0], a[1], b[0], b[1], env, t0, t1) - rad)(
+                p0, q1, team.radii
+            )
+
+        # a fixed-length step cannot slow down: a robot whose move would touch another robot's move or a
+        # disc waits this step instead (its state as it was), once; the moves are then checked again, and
+        # a contact left is one (a disc may still come at a robot that waits)
+        wait = (jnp.min(_pair_gaps(p0, p1, team.radii), axis=1) <= 0) | (disc_gaps(p1) <= 0)
         robots = jax.tree.map(
             lambda new, old: jnp.where(wait.reshape((-1,) + (1,) * (new.ndim - 1)), old, new), robots, ts.robots
         )
         p1 = jnp.stack([robots.x, robots.y], axis=-1)
         gaps = _pair_gaps(p0, p1, team.radii)
         robot_gap = jnp.min(gaps, axis=1)
-        if env.moving or env.obstacles.shape[0]:  # every move against the discs' own moves over the step
-            step = dt if dt is not None else jnp.zeros((), dtype)  # a static world: the discs stay at t = 0
-            t0, t1 = ts.steps.astype(dtype) * step, (ts.steps + 1).astype(dtype) * step
-            disc_gap = jax.vmap(lambda a, b, rad: pot.swept_clearance(a[0], a[1], b[0], b[1], env, t0, t1) - rad)(
-                p0, p1, team.radii
-            )
-        else:
-            disc_gap = jnp.full((n_robots,), jnp.inf, dtype)
+        disc_gap = disc_gaps(p1)
         hit = (robot_gap <= 0) | (disc_gap <= 0)
         status = jnp.where(hit, jnp.int32(Status.COLLIDED), robots.status)
         min_clear = jnp.minimum(robots.min_clear, jnp.minimum(robot_gap, disc_gap))

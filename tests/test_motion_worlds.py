@@ -128,3 +128,14 @@ def test_suite_generate_refuses_bad_moving_requests(tmp_path, capsys, args, says
     assert cli.main(["suite", "generate", *args, "--n", "1", "--seed", "1", "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0] and not out.exists()
+
+
+def test_moving_discs_keep_their_stated_speeds():
+    """crossing <= 0.61 (0.6 across, 0.1 along), oncoming <= 0.5, gate <= 1 times the robot's speed."""
+    t = np.arange(0, HORIZON + 1) * DT
+    for family, most in (("crossing", 0.61), ("oncoming", 0.5), ("gate", 1.0)):
+        for w in generate_motion([family], 20, 2026):
+            env = w.env(F64)
+            places = np.stack([np.asarray(positions_at(env, F64(x))) for x in t[::10]])
+            speed = np.linalg.norm(np.diff(places, axis=0), axis=-1) / (10 * DT)
+            assert speed.max() <= most * SPEED * (1 + 1e-9), (w.name, speed.max())

@@ -55,11 +55,16 @@ def test_robots_that_ignore_each_other_wait_instead_of_touching():
 
 
 def test_a_robot_that_ignores_a_moving_disc_collides_and_the_team_says_so():
-    env = make_env([0.0, 0.0], [[5.05, -45.5]], [0.05], velocity=[[0.0, 1.0]], dtype=F64)
+    # a disc coming head-on along the robot's line: waiting does not help, the contact is counted
+    env = make_env([0.0, 0.0], [[30.0, 5.0]], [0.05], velocity=[[-1.0, 0.0]], dtype=F64)
     team = make_team([[0.0, 5.0], [0.0, 8.0]], [[10.0, 5.0], [10.0, 8.0]], 0.0, env=env, dtype=F64)
     res = plan_team(team, P._replace(eta=0.0), env, OPTS)
     assert int(res.status) == Status.COLLIDED
     assert int(res.robots.status[0]) == Status.COLLIDED and float(res.robots.min_clearance[0]) <= 0
+    # a disc crossing the robot's line: the robot whose move would touch it waits, and it passes
+    env = make_env([0.0, 0.0], [[5.05, -45.5]], [0.05], velocity=[[0.0, 1.0]], dtype=F64)
+    res = plan_team(team, P._replace(eta=0.0), env, OPTS)
+    assert int(res.robots.status[0]) == Status.REACHED and float(res.robots.min_clearance[0]) > 0
 
 
 def test_one_robot_team_is_the_single_robot_run_in_the_same_world():

@@ -43,8 +43,10 @@ def test_a_team_config_is_the_team_the_library_plans(tmp_path, capsys):
     for i, robot in enumerate(row["robots"]):
         steps = int(res.robots.steps[i])
         assert robot["status"] == "reached" and robot["steps"] == steps
-        np.testing.assert_array_equal(np.asarray(robot["path"]), np.asarray(res.trajectory[: steps + 1, i]))
-        assert robot["t"] == [float(k) for k in range(steps + 1)]  # dt = 1 without moving discs
+        n = len(robot["path"])  # by team step, up to the robot's last move
+        assert steps + 1 <= n <= int(res.steps) + 1
+        np.testing.assert_array_equal(np.asarray(robot["path"]), np.asarray(res.trajectory[:n, i]))
+        assert robot["t"] == [float(k) for k in range(n)]  # dt = 1 without moving discs
         goal = np.asarray(prob.team.goals[i])
         assert np.hypot(*(np.asarray(robot["path"][-1]) - goal)) < 0.1
     # without --path: the same row, no paths
@@ -125,7 +127,11 @@ def test_team_configs_are_refused_where_one_robot_is_planned(tmp_path, capsys):
     path = _team_config(tmp_path, TWO)
     with pytest.raises(ConfigError, match="robots: a team of robots"):
         load_config(path, F64)
-    for args in (["run", str(path), "--planner", "best"], ["run", str(path), "--method", "tapf"]):
+    for args in (
+        ["run", str(path), "--planner", "best"],
+        ["run", str(path), "--method", "tapf"],
+        ["run", str(path), "--method", "iapf_dynamic"],
+    ):
         assert cli.main(args) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and str(path) in err[0]
@@ -142,3 +148,22 @@ def test_team_configs_are_refused_where_one_robot_is_planned(tmp_path, capsys):
         assert "ffmpeg" in capsys.readouterr().err and not mp4.exists()
     else:
         assert code == 0 and mp4.stat().st_size > 0
+
+
+def test_robots_that_wait_are_drawn_to_their_goals(tmp_path, capsys):
+    """A robot's own steps leave out its waits: its path is cut by team step (16 robots swapping)."""
+    from iapf_jax.io.config import dump_config
+    from iapf_jax.io.motion_suite import host_problem
+    from iapf_jax.motion_worlds import generate_motion_world
+
+    w = generate_motion_world("swap_circle", 2026, 6, 16)
+    cfg = tmp_path / "swap16.toml"
+    cfg.write_text(dump_config(host_problem(w, ia.Params(c=0.1, tol=0.05), 1200)))
+    assert cli.main(["run", str(cfg), "--method", "iapf_plus", "--json", "--path"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    waited = 0
+    for i, robot in enumerate(row["robots"]):
+        waited += len(robot["path"]) > robot["steps"] + 1
+        if robot["status"] == "reached":
+            assert np.hypot(*(np.asarray(robot["path"][-1]) - w.goals[i])) <= 0.05
+    assert waited > 0  # some robot waited on its way

@@ -121,8 +121,8 @@ def main(args) -> int:
     moving = [str(path) for path, prob in zip(args.configs, problems) if prob.env.moving]
     if best and moving:
         raise UsageError(f"--planner best: plans static worlds only; {moving[0]} has moving discs (docs/dynamic.md)")
-    if teams and args.method == "tapf":
-        raise UsageError(f"--method tapf: a team plans with iapf or iapf_plus ({teams[0]} is a team)")
+    if teams and args.method not in ("iapf", "iapf_plus"):
+        raise UsageError(f"--method {args.method}: a team plans with iapf or iapf_plus ({teams[0]} is a team)")
     with_gains = [p for p in args.configs if best and given_gains(p)]
     if with_gains:  # never silently ignored
         which = with_gains[0] if len(with_gains) == 1 else f"{len(with_gains)} of the configs"
@@ -287,16 +287,22 @@ def _run_team(args, path, prob: TeamProblem) -> tuple[dict, list[np.ndarray]]:
     status, steps, least clearance, final point, and with ``--path`` its path and times) and the robots'
     paths (each up to its own last step; ``_robot_paths`` in the row, for the figure and ``--path-out``)."""
     record = bool(args.plot or args.path or args.path_out)
-    opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps, record=record)
+    opts = Options(method=args.method, aux=not args.no_aux, max_steps=prob.max_steps)
     try:
         res = plan_team(prob.team, prob.params, prob.env, opts)
+        if record:  # again, recording, with buffers sized to the run (the same run: it is deterministic)
+            k = max(int(res.steps), 1)
+            res = plan_team(prob.team, prob.params, prob.env, dataclasses.replace(opts, max_steps=k, record=True))
     except ValueError as err:
         raise UsageError(f"{path}: {err}") from None
     robots, robot_paths = [], []
     for i in range(prob.team.starts.shape[0]):
         rec = result_record(res.robots, i)
         if res.trajectory is not None:
-            own = np.asarray(res.trajectory[: int(res.robots.steps[i]) + 1, i])
+            # by team step (a robot's own steps leave out its waits), up to its last move
+            own = np.asarray(res.trajectory[: int(res.steps) + 1, i])
+            moved = np.nonzero(np.any(own[1:] != own[:-1], axis=1))[0]
+            own = own[: (int(moved[-1]) + 2 if len(moved) else 1)]
             robot_paths.append(own)
             if args.path:
                 rec["path"] = own.tolist()
@@ -308,7 +314,7 @@ def _run_team(args, path, prob: TeamProblem) -> tuple[dict, list[np.ndarray]]:
         "config": str(path),
         "name": prob.name,
         "method": args.method,
-        "aux": not args.no_aux,
+        "aux": opts.aux and args.method == "iapf",
         "precision": args.precision,
         "status": Status(int(res.status)).label,
         "steps": int(res.steps),

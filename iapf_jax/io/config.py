@@ -27,7 +27,7 @@ The format (``configs/paper/e1.toml`` is an example)::
     [params]           # with moving discs: dt = 1.0, the time of one step
 
     [[robots]]         # optional, instead of env.start and env.goal: a team
-    start = [0.0, 4.0] # (one table per robot; load_config(..., team=True),
+    start = [0.0, 4.0] # (one table per robot; io.config.load_team_or_config,
     goal = [10.0, 6.0] #  iapf run; docs/dynamic.md)
     radius = 0.2
 

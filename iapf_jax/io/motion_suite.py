@@ -134,10 +134,13 @@ def read_motion_suite(suite, dtype=None) -> tuple[list[Problem | TeamProblem], d
     cols = {k: np.asarray(table.column(k).to_pylist()) for k in table.column_names}
     if "time_lower" not in cols:
         raise ConfigError(f"{suite}: not a suite of moving worlds (no time_lower column; see read_suite)")
-    problems, straight = [], []
-    for f in cols["file"]:
+    problems, straight = [], np.empty(len(cols["file"]), object)
+    for k, f in enumerate(cols["file"]):
         path = suite / f
         problems.append(load_team_or_config(path, dtype))
-        straight.append(tomllib.loads(path.read_text())["world"]["straight"])
-    cols["straight"] = np.asarray(straight, dtype=object)
+        world = tomllib.loads(path.read_text()).get("world", {})
+        if "straight" not in world:
+            raise ConfigError(f"{path}: world.straight: missing key (not a world of a moving suite)")
+        straight[k] = world["straight"]
+    cols["straight"] = straight
     return problems, cols
