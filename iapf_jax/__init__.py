@@ -11,6 +11,7 @@ About thirty names live here; the rest are in namespaces, loaded on first use:
 ``ia.potentials``, ``ia.planner``, ``ia.batch``, ``ia.layout`` (a world's
 arrays), ``ia.metrics``, ``ia.sweep``, ``ia.portfolio``, ``ia.shortcut``,
 ``ia.collision``, ``ia.worlds``, ``ia.shortest``, ``ia.io``, ``ia.plotting``, ``ia.team`` (teams of robots),
+``ia.motion_worlds`` (seeded moving and team worlds),
 ``ia.process`` (XLA flags), ... (:data:`NAMESPACES`). In a notebook, call
 ``ia.configure(cache=True, devices="all")`` first: what the ``iapf`` command sets up.
 
@@ -72,6 +73,7 @@ NAMESPACES = (
     "layout",
     "loops",
     "metrics",
+    "motion_worlds",
     "paper",
     "planner",
     "plotting",
@@ -114,6 +116,7 @@ if TYPE_CHECKING:
     from . import layout as layout
     from . import loops as loops
     from . import metrics as metrics
+    from . import motion_worlds as motion_worlds
     from . import paper as paper
     from . import planner as planner
     from . import plotting as plotting
