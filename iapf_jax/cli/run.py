@@ -255,14 +255,7 @@ def _run_paper(args, problems):
                 raise UsageError(f"{path}: {err}") from None
         else:
             res = plan(prob.start, prob.params, env, opts)
-        row = {
-            "config": str(path),
-            "name": prob.name,
-            "method": args.method,
-            "aux": opts.aux and args.method == "iapf",
-            "precision": args.precision,
-            **result_record(res),
-        }
+        row = {**_row_head(args, path, prob.name, opts), **result_record(res)}
         if res.trajectory is not None:
             traj = np.asarray(res.trajectory[: int(res.steps) + 1])
             paths.append(traj)
@@ -275,6 +268,17 @@ def _run_paper(args, problems):
         if args.json:
             print(dumps(row), flush=True)
     return rows, paths
+
+
+def _row_head(args, path, name: str, opts: Options) -> dict:
+    """The first keys of a paper-planner row: config, name, method, aux, precision."""
+    return {
+        "config": str(path),
+        "name": name,
+        "method": args.method,
+        "aux": opts.aux and args.method == "iapf",
+        "precision": args.precision,
+    }
 
 
 def _times(n: int, env) -> list[float]:
@@ -311,11 +315,7 @@ def _run_team(args, path, prob: TeamProblem) -> tuple[dict, list[np.ndarray]]:
         robots.append(rec)
     clear = [r["min_clearance"] for r in robots if r["min_clearance"] is not None]
     row = {
-        "config": str(path),
-        "name": prob.name,
-        "method": args.method,
-        "aux": opts.aux and args.method == "iapf",
-        "precision": args.precision,
+        **_row_head(args, path, prob.name, opts),
         "status": Status(int(res.status)).label,
         "steps": int(res.steps),
         "robots_reached": sum(r["status"] == "reached" for r in robots),
