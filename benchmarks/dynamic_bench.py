@@ -332,7 +332,9 @@ def _social_force_model():
     scene.PedState.step = step
     text = (files("pysocialforce") / "config" / "default.toml").read_text()
     cfg = tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False)
-    cfg.write(text.replace("enable_group = true", "enable_group = false"))
+    # its line obstacles become points every 1 / resolution (a top-level key, read by its EnvState): 100 a
+    # unit, so that a small disc's edges get points (at its 10, an edge under 0.1 long got none and failed)
+    cfg.write("resolution = 100.0\n" + text.replace("enable_group = true", "enable_group = false"))
     cfg.close()
     return psf.Simulator, cfg.name
 
@@ -381,6 +383,7 @@ def main() -> None:
     ap.add_argument("--out", default="benchmarks/results-dynamic.json")
     ap.add_argument("--seed", type=int, default=2027)
     ap.add_argument("--only", choices=["moving", "teams"], default=None, help="one half of the benchmark")
+    ap.add_argument("--teams", default=",".join(f for f, _ in TEAMS), help="team families (comma-separated)")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
     n_worlds, repeats = (16, 1) if args.quick else (64, 3)
@@ -413,6 +416,8 @@ def main() -> None:
                 print(f"{fam} {name}: {row}", flush=True)
     if args.only != "moving":
         for fam, sizes in TEAMS:
+            if fam not in args.teams.split(","):
+                continue
             for n_robots in sizes:
                 worlds = generate_motion([fam], n_worlds, args.seed, n_robots)
                 rows = {"iapf_plus_team": run_team(worlds, repeats)}
