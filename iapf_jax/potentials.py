@@ -41,6 +41,7 @@ __all__ = [
     "iapf_repulsive_force_eq22",
     "iapf_repulsive_potential",
     "iapf_repulsive_terms",
+    "least_norm",
     "listed",
     "moving_repulsive_fn",
     "listed_sum",
@@ -170,6 +171,16 @@ def at_time(env: Env, t: Array) -> Env:
     return env._replace(obstacles=positions_at(env, t), velocity=None, times=None, waypoints=None, dt=None)
 
 
+def least_norm(ax: Array, ay: Array, dx: Array, dy: Array) -> Array:
+    """The least norm of (ax, ay) + k (dx, dy) over k in [0, 1] (elementwise): the closest two points moving
+    linearly come over a step, their relative position going from a to a + d. The one helper of the swept
+    checks (:func:`swept_clearance`, a team's robot pairs)."""
+    dd = dx * dx + dy * dy
+    ok = dd > 0
+    k = jnp.where(ok, jnp.clip(-(ax * dx + ay * dy) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
+    return norm2(ax + k * dx, ay + k * dy)
+
+
 def swept_clearance(x0: Array, y0: Array, x1: Array, y1: Array, env: Env, t0: Array, t1: Array) -> Array:
     """The least surface distance between a robot moving from (x0, y0) at ``t0`` to (x1, y1) at ``t1`` and
     the discs moving as they do, exactly: per disc, the step is cut at its waypoint times inside it (the
@@ -199,10 +210,7 @@ def swept_clearance(x0: Array, y0: Array, x1: Array, y1: Array, env: Env, t0: Ar
         ax, ay = x0 + fa * (x1 - x0) - oa[:, 0], y0 + fa * (y1 - y0) - oa[:, 1]
         dx = (fb - fa) * (x1 - x0) - (ob[:, 0] - oa[:, 0])
         dy = (fb - fa) * (y1 - y0) - (ob[:, 1] - oa[:, 1])
-        dd = dx * dx + dy * dy
-        ok = dd > 0
-        k = jnp.where(ok, jnp.clip(-(ax * dx + ay * dy) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
-        d = norm2(ax + k * dx, ay + k * dy)
+        d = least_norm(ax, ay, dx, dy)
         best = d if best is None else jnp.minimum(best, d)
     assert best is not None
     s = best - jnp.asarray(env.obstacle_radius)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +34,17 @@ from .layout import check_env
 from .planner import State, as_start, make_stepper
 from .types import Array, Env, Options, Params, Result, Status, check_params
 
-__all__ = ["Team", "TeamProblem", "TeamResult", "make_team", "plan_team"]
+__all__ = [
+    "Team",
+    "TeamProblem",
+    "TeamResult",
+    "TeamStepper",
+    "cast_team",
+    "make_team",
+    "plan_team",
+    "team_axes",
+    "team_stepper",
+]
 
 
 class Team(NamedTuple):
@@ -51,8 +61,11 @@ class Team(NamedTuple):
     radii: Array
 
 
-class TeamProblem(NamedTuple):
-    """A team config's problem (``[[robots]]`` tables; :func:`iapf_jax.io.config.load_team_or_config`).
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class TeamProblem:
+    """A team config's problem (``[[robots]]`` tables; :func:`iapf_jax.io.config.load_team_or_config`), a
+    pytree as :class:`~iapf_jax.types.Problem` is (``name`` and ``max_steps`` static).
 
     Attributes:
       team: the :class:`Team`.
@@ -65,8 +78,8 @@ class TeamProblem(NamedTuple):
     team: Team
     params: Params
     env: Env
-    name: str
-    max_steps: int
+    name: str = dataclasses.field(default="team", metadata={"static": True})
+    max_steps: int = dataclasses.field(default=5000, metadata={"static": True})
 
 
 class TeamResult(NamedTuple):
@@ -146,11 +159,7 @@ def _pair_gaps(p0: Array, p1: Array, radii: Array) -> Array:
     """(R, R) least surface gap of every two robots over their moves p0 -> p1 (inf on the diagonal)."""
     a = p0[:, None] - p0[None]
     d = (p1 - p0)[:, None] - (p1 - p0)[None]
-    dd = jnp.sum(d * d, axis=-1)
-    ok = dd > 0
-    k = jnp.where(ok, jnp.clip(-jnp.sum(a * d, axis=-1) / jnp.where(ok, dd, 1.0), 0.0, 1.0), 0.0)
-    rel = a + k[..., None] * d
-    gap = pot.norm2(rel[..., 0], rel[..., 1]) - radii[:, None] - radii[None]
+    gap = pot.least_norm(a[..., 0], a[..., 1], d[..., 0], d[..., 1]) - radii[:, None] - radii[None]
     return jnp.where(jnp.eye(p0.shape[0], dtype=bool), jnp.inf, gap)
 
 
@@ -183,20 +192,53 @@ def plan_team(team: Team, params: Params, env: Env, options: Options = Options()
     return _plan_team(team, params, env, options, 2.0 * params.c if reach is None else reach)
 
 
-@functools.partial(jax.jit, static_argnames="options")
-def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) -> TeamResult:
+def team_axes(team: Team) -> Team:
+    """``vmap`` in_axes of a batch of teams: 0 for a per-run field ((B, R, 2) starts or goals, (B, R)
+    radii), None for a shared one."""
+    return Team._make(0 if jnp.ndim(x) > k else None for x, k in zip(team, (2, 2, 1)))
+
+
+def cast_team(team: Team, params: Params, env: Env, reach) -> tuple[Team, Params, Env, Array]:
+    """The team's inputs in its starts' float dtype (the env's mask and counts as they are)."""
     dtype = team.starts.dtype
     params = Params(*(jnp.asarray(x, dtype) for x in params))
     env = jax.tree.map(
         lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, env
     )
     team = Team(*(jnp.asarray(x, dtype) for x in team))
-    reach = jnp.asarray(reach, dtype)
+    return team, params, env, jnp.asarray(reach, dtype)
+
+
+class TeamStepper(NamedTuple):
+    """The functions of one team run (:func:`team_stepper`), as :class:`~iapf_jax.planner.Stepper` is one
+    robot's.
+
+    Attributes:
+      init: ``() -> state``, the state before the first step.
+      step: ``state -> state``, one team step (every robot at once); a stopped team passes through.
+      finish: ``state -> TeamResult``.
+    """
+
+    init: Callable[[], _TeamState]
+    step: Callable[[_TeamState], _TeamState]
+    finish: Callable[[_TeamState], TeamResult]
+
+
+def team_stepper(team: Team, params: Params, env: Env, options: Options, reach) -> TeamStepper:
+    """The :class:`TeamStepper` of one team (inputs of one dtype: :func:`cast_team`); ``plan_team`` runs
+    it in a ``while_loop``, the lane pool (``plan_batch`` of a batch of teams) a segment at a time."""
+    return _team_fns(team, params, env, options, reach)[0]
+
+
+def _team_fns(team: Team, params: Params, env: Env, options: Options, reach):
+    """(the :class:`TeamStepper`, its step without the select that passes a stopped team through)."""
+    dtype = team.starts.dtype
     n_robots = team.starts.shape[0]
     robot_opts = dataclasses.replace(options, record=False, obstacle_loop="vectorized")
     dt = (jnp.asarray(1.0, dtype) if env.dt is None else env.dt) if env.moving else None
     window_dist = options.trap_ratio * options.trap_window * params.c
     ids = jnp.arange(n_robots, dtype=jnp.int32)
+    n_traj = options.max_steps + 1 if options.record else 0
 
     def world_at(steps):
         return pot.at_time(env, steps.astype(dtype) * dt) if env.moving else env
@@ -205,18 +247,19 @@ def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) ->
         return make_stepper(params, _world_of(env_t, team, positions, r, reach), robot_opts)
 
     env0 = world_at(jnp.zeros((), jnp.int32))
-    robots0 = jax.vmap(lambda s, r: stepper_of(env0, team.starts, r).init(s))(team.starts, ids)
-    n_traj = options.max_steps + 1 if options.record else 0
-    st0 = _TeamState(
-        robots=robots0,
-        steps=jnp.zeros((), jnp.int32),
-        status=jnp.asarray(Status.RUNNING, jnp.int32),
-        anchor=team.starts,
-        min_sep=jnp.min(_pair_gaps(team.starts, team.starts, team.radii)),
-        traj=jnp.zeros((n_traj, n_robots, 2), dtype).at[:1].set(team.starts[None])
-        if n_traj
-        else jnp.zeros((0, n_robots, 2), dtype),
-    )
+
+    def init() -> _TeamState:
+        robots0 = jax.vmap(lambda s, r: stepper_of(env0, team.starts, r).init(s))(team.starts, ids)
+        return _TeamState(
+            robots=robots0,
+            steps=jnp.zeros((), jnp.int32),
+            status=jnp.asarray(Status.RUNNING, jnp.int32),
+            anchor=team.starts,
+            min_sep=jnp.min(_pair_gaps(team.starts, team.starts, team.radii)),
+            traj=jnp.zeros((n_traj, n_robots, 2), dtype).at[:1].set(team.starts[None])
+            if n_traj
+            else jnp.zeros((0, n_robots, 2), dtype),
+        )
 
     def body(ts: _TeamState) -> _TeamState:
         p0 = jnp.stack([ts.robots.x, ts.robots.y], axis=-1)
@@ -282,11 +325,27 @@ def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) ->
             traj=traj,
         )
 
-    out = jax.lax.while_loop(lambda ts: ts.status == Status.RUNNING, body, st0)
-    res = jax.vmap(lambda st, r: stepper_of(env0, team.starts, r).finish(st))(out.robots, ids)
-    traj = None
-    if n_traj:
-        idx = jnp.arange(n_traj, dtype=jnp.int32)[:, None, None]
-        last = jnp.stack([out.robots.x, out.robots.y], axis=-1)
-        traj = jnp.where(idx <= out.steps, out.traj, last[None])
-    return TeamResult(status=out.status, robots=res, steps=out.steps, min_separation=out.min_sep, trajectory=traj)
+    def step(ts: _TeamState) -> _TeamState:
+        new = body(ts)
+        go = ts.status == Status.RUNNING
+        return jax.tree.map(lambda a, b: jnp.where(go, a, b), new, ts)
+
+    def finish(out: _TeamState) -> TeamResult:
+        res = jax.vmap(lambda st, r: stepper_of(env0, team.starts, r).finish(st))(out.robots, ids)
+        traj = None
+        if n_traj:
+            idx = jnp.arange(n_traj, dtype=jnp.int32)[:, None, None]
+            last = jnp.stack([out.robots.x, out.robots.y], axis=-1)
+            traj = jnp.where(idx <= out.steps, out.traj, last[None])
+        return TeamResult(status=out.status, robots=res, steps=out.steps, min_separation=out.min_sep, trajectory=traj)
+
+    # the while loop (plan_team) runs ``body`` only while the team runs: ``step``'s select is the pool's
+    return TeamStepper(init=init, step=step, finish=finish), body
+
+
+@functools.partial(jax.jit, static_argnames="options")
+def _plan_team(team: Team, params: Params, env: Env, options: Options, reach) -> TeamResult:
+    team, params, env, reach = cast_team(team, params, env, reach)
+    stp, body = _team_fns(team, params, env, options, reach)
+    out = jax.lax.while_loop(lambda ts: ts.status == Status.RUNNING, body, stp.init())
+    return stp.finish(out)

@@ -16,7 +16,7 @@ written for one run and reused unchanged, so every run's result is the one
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, overload
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +26,7 @@ from ..layout import batch_axes, check_env
 from ..loops import no_reverse_mode
 from ..planner import Rules, as_start, check_settings, plan
 from ..programs import stored_jit
+from ..team import Team, TeamResult
 from ..types import (
     Array,
     ArrayLike,
@@ -43,7 +44,10 @@ from ..types import (
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
 from .pool import run_pool
+from .shard import batch_devices as batch_devices
 from .shard import sharded_pool
+from .teams import auto_team_lanes as auto_team_lanes
+from .teams import plan_team_batch as plan_team_batch
 from .trace import HostTrace as HostTrace
 from .trace import Trace as Trace
 from .trace import blocks_needed as blocks_needed
@@ -56,6 +60,7 @@ __all__ = [
     "Trace",
     "auto_lanes",
     "auto_segment",
+    "auto_team_lanes",
     "batch_devices",
     "blocks_needed",
     "host_trace",
@@ -63,13 +68,9 @@ __all__ = [
     "plan_batch",
     "plan_batch_stats",
     "plan_batch_traced",
+    "plan_team_batch",
     "trace_paths",
 ]
-
-# Below this many runs per device the batch stays on one device (measured, E6
-# float32, 2 host devices on 2 cores: two devices ran at 0.5x one at 128 runs,
-# 0.5x at 200, 0.7-1.0x at 256 and 1.5x at 512; docs/performance.md).
-_MIN_RUNS_PER_DEVICE = 256
 
 
 class BatchStats(NamedTuple):
@@ -108,6 +109,23 @@ def _check(starts, params: Params, env: Env) -> int:
     return b
 
 
+@overload
+def plan_batch(
+    starts: Team,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: Engine = "pool",
+    lanes: int | None = None,
+    segment: int | None = None,
+    devices=None,
+    rules: Rules = Rules(),
+    valid=None,
+) -> TeamResult: ...
+
+
+@overload
 def plan_batch(
     starts: ArrayLike,
     params: Params,
@@ -120,7 +138,22 @@ def plan_batch(
     devices=None,
     rules: Rules = Rules(),
     valid=None,
-) -> Result:
+) -> Result: ...
+
+
+def plan_batch(
+    starts: ArrayLike | Team,
+    params: Params,
+    env: Env,
+    options: Options = Options(),
+    *,
+    engine: Engine = "pool",
+    lanes: int | None = None,
+    segment: int | None = None,
+    devices=None,
+    rules: Rules = Rules(),
+    valid=None,
+) -> Result | TeamResult:
     """Plans B runs at once; run b's result is ``plan(starts[b], params[b], env[b], options)``.
 
     Compiled on the first call for each (B, obstacle count, dtype, options,
@@ -151,9 +184,20 @@ def plan_batch(
         starts them, so a caller that pads its batches to one size compiles once
         and pays for its real runs only; the ``"vmap"`` engine runs them anyway.
 
+    Teams: with a :class:`~iapf_jax.team.Team` for ``starts`` (fields (R, ...) shared or (B, R, ...) one
+    per team) it plans B teams, a team to a lane of the same pool, and returns a
+    :class:`~iapf_jax.team.TeamResult` with a leading axis B (:func:`~.teams.plan_team_batch`;
+    ``rules`` must be the default).
+
     Returns:
       a :class:`Result` whose leaves have a leading batch axis B.
     """
+    if isinstance(starts, Team):
+        if rules != Rules():
+            raise ValueError("plan_batch of teams takes the default rules")
+        return plan_team_batch(
+            starts, params, env, options, engine=engine, lanes=lanes, segment=segment, devices=devices, valid=valid
+        )
     return plan_batch_stats(
         starts,
         params,
@@ -229,13 +273,6 @@ def plan_batch_traced(
         raise ValueError("plan_batch_traced needs at least one run")
     args = _settings(starts, params, env, options, "pool", lanes, segment, devices, valid, rules)
     return _plan_batch_stats(*args, rules, int(capacity))
-
-
-def batch_devices(b: int, devices=None) -> tuple:
-    """The devices a batch of ``b`` runs is split over: ``devices``, or with None all of ``jax.devices()``
-    from 256 runs per device, else the first."""
-    devs = tuple(jax.devices()) if devices is None else tuple(devices)
-    return devs[:1] if devices is None and b < _MIN_RUNS_PER_DEVICE * len(devs) else devs
 
 
 def _settings(starts, params, env, options, engine, lanes, segment, devices, valid, rules=None):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -20,12 +20,15 @@ import jax.numpy as jnp
 from .. import potentials as pot
 from ..layout import batch_axes, take
 from ..planner import Rules, State, Stepper, make_stepper, run_steps
-from ..types import Array, Env, Options, Params, Result, Status
+from ..types import Array, Env, Options, Params, Status
 from .trace import Trace
 
 __all__ = [
+    "LaneProgram",
     "auto_lanes",
     "auto_segment",
+    "robot_program",
+    "run_lanes",
     "run_pool",
     "stage_widths",
     "traced_segment",
@@ -88,11 +91,54 @@ def traced_segment(stepper: Stepper, st: State, length: int) -> tuple[State, Arr
     return run_steps(stepper, st, length, trace=True)
 
 
+class LaneProgram(NamedTuple):
+    """What the lane pool runs, written for one run (one lane): the pool maps it over its lanes.
+
+    A run's inputs are one row of the batch's inputs (a pytree; see :func:`run_lanes`); its state is a
+    NamedTuple with a ``status`` field (RUNNING while it goes on); its result a pytree with a ``status``.
+
+    Attributes:
+      init: ``inputs -> state``, the state before the first step.
+      run: ``(inputs, state, length, trace) -> (state, positions)``: ``length`` steps (a stopped run stays
+        put); with ``trace`` (static) the (length, 2) position after each step, else None.
+      finish: ``(inputs, state) -> result``.
+    """
+
+    init: Callable[[Any], Any]
+    run: Callable[[Any, Any, int, bool], tuple[Any, Array | None]]
+    finish: Callable[[Any, Any], Any]
+
+
+def robot_program(options: Options, rules: Rules) -> LaneProgram:
+    """The one-robot run of :func:`~iapf_jax.planner.make_stepper` as a :class:`LaneProgram`; its inputs are
+    ``(start (2,), params, env)``."""
+
+    def stepper(p, e):
+        # built per lane: the run constants (eqs 20-21) are hoisted out of the step loop
+        return make_stepper(p, e, options, rules)
+
+    def init(inp):
+        start, p, e = inp
+        return stepper(p, e).init(start)
+
+    def run(inp, st, length, trace):
+        # a fixed trip count, not a per-lane condition: under vmap a batched
+        # while condition would add a select on every state leaf at every step
+        _, p, e = inp
+        return run_steps(stepper(p, e), st, length, trace=trace)
+
+    def finish(inp, st):
+        _, p, e = inp
+        return stepper(p, e).finish(st)
+
+    return LaneProgram(init=init, run=run, finish=finish)
+
+
 class _Pool(NamedTuple):
     lane: Array  # (W,) int32 run held by each lane; n (one past the last) when idle
-    state: State  # with a leading (W,) axis
+    state: Any  # the program's state with a leading (W,) axis
     next_run: Array  # () int32 first run not yet handed to a lane
-    out: Result  # leaves (n, ...): the results written so far
+    out: Any  # the program's results, leaves (n, ...): those written so far
     iterations: Array  # () int32 pool step evaluations so far in the current stage
     trace: Trace | None = None  # with a capacity: the blocks written so far
     lane_seg: Array | None = None  # with a capacity: (W,) int32 segments each lane's run has run
@@ -109,7 +155,8 @@ def run_pool(
     segment: int,
     capacity: int = 0,
 ):
-    """Runs ``n_valid`` of the ``n`` rows of ``starts`` (n, 2) on one refilled lane pool.
+    """Runs ``n_valid`` of the ``n`` rows of ``starts`` (n, 2) on one refilled lane pool (:func:`run_lanes`
+    of :func:`robot_program`).
 
     With a ``capacity`` (static), the pool also keeps the positions its runs
     visit: every segment, each lane whose run is running writes its
@@ -121,50 +168,84 @@ def run_pool(
       (Result with leaves (n, ...), iterations (S,) int32 per stage, the S stage
       widths (Python ints), the :class:`Trace` or None without a capacity).
     """
-    n, dtype = starts.shape[0], starts.dtype
-    w = min(lanes, n)
     p_axes, e_axes = batch_axes(params, env)
+    return run_lanes(
+        robot_program(options, rules),
+        (starts, params, env),
+        (0, p_axes, e_axes),
+        n_valid,
+        options.max_steps,
+        lanes,
+        segment,
+        capacity,
+    )
+
+
+def run_lanes(
+    program: LaneProgram,
+    inputs,
+    axes,
+    n_valid,
+    max_steps: int,
+    lanes: int,
+    segment: int,
+    capacity: int = 0,
+):
+    """Runs ``n_valid`` of the ``n`` runs of ``inputs`` on one refilled lane pool of ``program``.
+
+    Args:
+      program: the :class:`LaneProgram`.
+      inputs: the batch's inputs, a pytree whose leaves are per run (a leading axis n, where ``axes``
+        says 0) or shared (``axes`` None); at least one leaf per run.
+      axes: ``inputs``' ``vmap`` axes (0 or None per leaf; a None input stays None).
+      n_valid: () int32, the first rows to run.
+      max_steps: a run's step limit (bounds the loop).
+      lanes, segment: the pool width and the steps between refills.
+      capacity: trace blocks (the program's ``run`` must give positions), 0: none.
+
+    Returns:
+      (results with leaves (n, ...), iterations (S,) int32 per stage, the S stage widths (Python ints),
+      the :class:`Trace` or None without a capacity).
+    """
+    is_none = lambda x: x is None  # noqa: E731
+    pairs = zip(jax.tree.leaves(inputs, is_leaf=is_none), jax.tree.leaves(axes, is_leaf=is_none))
+    flat = [x for x, ax in pairs if ax == 0 and x is not None]
+    n = flat[0].shape[0]
+    w = min(lanes, n)
 
     def lane_inputs(lane):
-        row = jnp.minimum(lane, n - 1)
-        p = Params(*(x[row] if ax == 0 else x for x, ax in zip(params, p_axes)))
-        return p, take(env, e_axes, row), starts[row]
-
-    def stepper(p, e):
-        # built per lane: the run constants (eqs 20-21) are hoisted out of the step loop
-        return make_stepper(p, e, options, rules)
+        return take(inputs, axes, jnp.minimum(lane, n - 1))
 
     def fresh(lane, live):
-        p, e, start = lane_inputs(lane)
-        st = jax.vmap(lambda s, p, e: stepper(p, e).init(s), in_axes=(0, p_axes, e_axes))(start, p, e)
+        st = jax.vmap(program.init, in_axes=(axes,))(lane_inputs(lane))
         return st._replace(status=jnp.where(live, Status.RUNNING, _IDLE).astype(jnp.int32))
 
-    def run_segment(p, e, st):
-        # a fixed trip count, not a per-lane condition: under vmap a batched
-        # while condition would add a select on every state leaf at every step
-        return run_steps(stepper(p, e), st, segment, trace=bool(capacity))
-
-    def finish(p, e, st):
-        return stepper(p, e).finish(st)
+    def run_segment(inp, st):
+        return program.run(inp, st, segment, bool(capacity))
 
     def body(pl: _Pool, refill: bool = True) -> _Pool:
         lane, st, next_run = pl.lane, pl.state, pl.next_run
         if refill:  # idle lanes take the next pending runs (at the start: every lane)
             idle = lane >= n
             new = next_run + jnp.cumsum(idle, dtype=jnp.int32) - 1
-            take = idle & (new < n_valid)
-            lane = jnp.where(take, new, lane)
-            new_st = fresh(lane, take)
-            st = jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
-            next_run = next_run + jnp.sum(take, dtype=jnp.int32)
-        p, e, _ = lane_inputs(lane)
+            starting = idle & (new < n_valid)
+            lane = jnp.where(starting, new, lane)
+
+            def start(st, lane=lane, starting=starting, idle=idle):
+                new_st = fresh(lane, starting)
+                return jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
+
+            # a branch, not a select: a segment in which no lane starts a run skips every lane's init
+            st = start(st)
+            next_run = next_run + jnp.sum(starting, dtype=jnp.int32)
+        inp = lane_inputs(lane)
         running = (lane < n) & (st.status == Status.RUNNING)
-        st, ys = jax.vmap(run_segment, in_axes=(p_axes, e_axes, 0))(p, e, st)
+        st, ys = jax.vmap(run_segment, in_axes=(axes, 0))(inp, st)
         trace, lane_seg = pl.trace, pl.lane_seg
         if capacity:  # each running lane's positions (W, segment, 2) to the next free blocks
             assert trace is not None and lane_seg is not None  # made with the capacity (static)
             if refill:
-                lane_seg = jnp.where(take, 0, lane_seg)
+                lane_seg = jnp.where(starting, 0, lane_seg)
             to = jnp.where(running, trace.used + jnp.cumsum(running, dtype=jnp.int32) - 1, capacity)
             trace = Trace(
                 blocks=trace.blocks.at[to].set(ys, mode="drop"),
@@ -174,9 +255,14 @@ def run_pool(
             )
             lane_seg = lane_seg + running.astype(jnp.int32)
         done = st.status != Status.RUNNING
-        res = jax.vmap(finish, in_axes=(p_axes, e_axes, 0))(p, e, st)
         dest = jnp.where(done & (lane < n), lane, n)
-        out = Result._make(o if o is None else o.at[dest].set(r, mode="drop") for o, r in zip(pl.out, res))
+
+        def write(out):
+            res = jax.vmap(program.finish, in_axes=(axes, 0))(inp, st)
+            return jax.tree.map(lambda o, r: o.at[dest].set(r, mode="drop"), out, res)
+
+        # likewise the results: written in the segments where a run ended
+        out = write(pl.out)
         # a finished lane goes idle (refilled at the next segment while runs are pending)
         return _Pool(
             lane=jnp.where(done, n, lane),
@@ -188,19 +274,14 @@ def run_pool(
             lane_seg=lane_seg,
         )
 
-    out0 = Result(
-        status=jnp.full((n,), _IDLE, jnp.int32),
-        steps=jnp.zeros((n,), jnp.int32),
-        e_rg=jnp.zeros((n,), dtype),
-        d_trav=jnp.zeros((n,), dtype),
-        min_clearance=jnp.zeros((n,), dtype),
-        final=jnp.zeros((n, 2), dtype),
-    )
     # Every lane starts idle, with a placeholder state: the first segment's refill
     # starts the first runs, so the program holds one copy of ``init``, not two.
     lane0 = jnp.full((w,), n, jnp.int32)
     shapes = jax.eval_shape(fresh, lane0, lane0 < 0)
     state0 = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    res_shapes = jax.eval_shape(jax.vmap(program.finish, in_axes=(axes, 0)), lane_inputs(lane0), shapes)
+    out0 = jax.tree.map(lambda a: jnp.zeros((n,) + a.shape[1:], a.dtype), res_shapes)
+    out0 = out0._replace(status=jnp.full((n,), _IDLE, jnp.int32))
     pl = _Pool(
         lane=lane0,
         state=state0._replace(status=jnp.full((w,), _IDLE, jnp.int32)),
@@ -211,7 +292,7 @@ def run_pool(
     if capacity:
         pl = pl._replace(
             trace=Trace(
-                blocks=jnp.zeros((capacity, segment, 2), dtype),
+                blocks=jnp.zeros((capacity, segment, 2), res_shapes.final.dtype),
                 run=jnp.full((capacity,), n, jnp.int32),
                 seq=jnp.zeros((capacity,), jnp.int32),
                 used=jnp.zeros((), jnp.int32),
@@ -222,7 +303,7 @@ def run_pool(
     # narrower pool, they are moved to it (stable order). The last stage runs
     # until every lane is idle.
     widths = stage_widths(w)
-    per_run = -(-(options.max_steps + 1) // segment) + 1  # segments one run can span (a refill may start it late)
+    per_run = -(-(max_steps + 1) // segment) + 1  # segments one run can span (a refill may start it late)
     # in steps, as ``iterations`` counts; capped below int32's range, which no correct stage reaches
     bound = jnp.minimum((jnp.asarray(n_valid, jnp.float32) + 1.0) * float(per_run * segment), 2.0e9)
     iterations = []

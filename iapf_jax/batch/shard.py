@@ -23,16 +23,19 @@ from jax.sharding import PartitionSpec as P
 
 from ..layout import batch_axes
 from ..planner import Rules
-from ..types import Array, Env, Options, Params, Result
-from .pool import run_pool
+from ..types import Array, Env, Options, Params
+from .pool import LaneProgram, robot_program, run_lanes
 
 __all__ = [
     "AXIS",
+    "MIN_RUNS_PER_DEVICE",
     "Field",
+    "batch_devices",
     "deal",
     "mesh",
     "pack",
     "place",
+    "sharded_lanes",
     "sharded_pool",
     "spec",
     "split_devices",
@@ -45,6 +48,19 @@ __all__ = [
 AXIS = "runs"
 # A chunk of per-lane work is split over the devices from this many lanes per device (see split_devices).
 _MIN_LANES_PER_DEVICE = 8
+
+
+# Below this many runs per device the batch stays on one device (measured, E6
+# float32, 2 host devices on 2 cores: two devices ran at 0.5x one at 128 runs,
+# 0.5x at 200, 0.7-1.0x at 256 and 1.5x at 512; docs/performance.md).
+MIN_RUNS_PER_DEVICE = 256
+
+
+def batch_devices(b: int, devices=None) -> tuple:
+    """The devices a batch of ``b`` runs is split over: ``devices``, or with None all of ``jax.devices()``
+    from 256 runs per device, else the first."""
+    devs = tuple(jax.devices()) if devices is None else tuple(devices)
+    return devs[:1] if devices is None and b < MIN_RUNS_PER_DEVICE * len(devs) else devs
 
 
 @functools.lru_cache(maxsize=8)
@@ -155,7 +171,8 @@ def sharded_pool(
     devs,
     capacity: int = 0,
 ):
-    """:func:`~.pool.run_pool` on each of the devices ``devs`` for the first ``valid`` rows.
+    """:func:`~.pool.run_pool` on each of the devices ``devs`` for the first ``valid`` rows
+    (:func:`sharded_lanes` of :func:`~.pool.robot_program`).
 
     Returns:
       (Result (B, ...), iterations (D, S), widths (D, S), the :class:`~.trace.Trace`
@@ -163,42 +180,48 @@ def sharded_pool(
       ``capacity`` blocks (D C of them), its run numbers the batch's rows and
       ``used`` (D,) the blocks each device asked for.
     """
-    d, b = len(devs), starts.shape[0]
+    p_axes, e_axes = batch_axes(params, env)
+    program = robot_program(options, rules)
+    inputs, axes = (starts, params, env), (0, p_axes, e_axes)
+    return sharded_lanes(program, inputs, axes, valid, options.max_steps, lanes, segment, devs, capacity)
+
+
+def sharded_lanes(
+    program: LaneProgram, inputs, axes, valid, max_steps: int, lanes: int, segment: int, devs, capacity: int = 0
+):
+    """:func:`~.pool.run_lanes` of ``program`` on each of the devices ``devs`` for the first ``valid`` rows
+    of ``inputs`` (its per-run leaves, ``axes`` 0, dealt out round-robin); returns as :func:`sharded_pool`."""
+    d = len(devs)
+    is_none = lambda x: x is None  # noqa: E731
+    leaves, treedef = jax.tree.flatten(inputs, is_leaf=is_none)
+    ax_leaves = jax.tree.leaves(axes, is_leaf=is_none)
+    batched = [ax == 0 and x is not None for x, ax in zip(leaves, ax_leaves)]
+    b = next(x.shape[0] for x, bx in zip(leaves, batched) if bx)
     n_loc = -(-b // d)
-    p_b = Params(*(jnp.ndim(x) == 1 for x in params))
-    _, e_axes = batch_axes(params, env)
-    e_b = [ax == 0 for ax in e_axes]  # a None mask: not batched (and no leaf)
-    dealt_p = Params(*(deal(x, d, n_loc) if bx else x for x, bx in zip(params, p_b)))
-    dealt_e = Env._make(deal(x, d, n_loc) if bx and x is not None else x for x, bx in zip(env, e_b))
+    dealt = [deal(x, d, n_loc) if bx else x for x, bx in zip(leaves, batched)]
     # device i holds rows i, i + d, ...: those below ``valid`` are (valid - i + d - 1) // d of them
     n_valid = jnp.maximum((valid - jnp.arange(d, dtype=jnp.int32) + d - 1) // d, 0).astype(jnp.int32)
+    out_def: list = []  # the result's tree structure, set by the trace of ``local``
 
-    def local(starts, params, e, n_valid):
-        def sq(x, bx):
-            return x[0] if bx else x
-
-        params = Params(*(sq(x, bx) for x, bx in zip(params, p_b)))
-        e = Env._make(sq(x, bx) for x, bx in zip(e, e_b))
-        res, it, widths, trace = run_pool(starts[0], params, e, n_valid[0], options, rules, lanes, segment, capacity)
-        packed, fields[:] = pack([x for x in res if x is not None])
+    def local(dealt, n_valid):
+        loc = jax.tree.unflatten(treedef, [x[0] if bx else x for x, bx in zip(dealt, batched)])
+        res, it, widths, trace = run_lanes(program, loc, axes, n_valid[0], max_steps, lanes, segment, capacity)
+        res_leaves, res_def = jax.tree.flatten(res)
+        packed, fields = pack(res_leaves)
+        out_def[:] = [res_def, fields]
         if trace is not None:  # local rows to the batch's: row r of device i is run r d + i (see deal)
             i = jax.lax.axis_index(AXIS)
             trace = trace._replace(run=jnp.where(trace.run < n_loc, trace.run * d + i, b), used=trace.used[None])
         return packed[None], it[None], jnp.asarray([widths], jnp.int32), trace
 
-    fields: list[Field] = []  # filled by the trace of ``local``
     fn = jax.shard_map(
         local,
         mesh=mesh(tuple(devs)),
-        in_specs=(
-            P(AXIS),
-            Params._make(spec(0 if bx else None) for bx in p_b),
-            Env._make(spec(0 if bx else None) for bx in e_b),
-            P(AXIS),
-        ),
+        in_specs=([spec(0 if bx else None) for bx in batched], P(AXIS)),
         out_specs=(P(AXIS), P(AXIS), P(AXIS), P(AXIS)),
         check_vma=False,  # no collectives: each device runs its own pool
     )
-    packed, it, width, trace = fn(deal(starts, d, n_loc), dealt_p, dealt_e, n_valid)
-    res = Result._make(unpack(undeal(packed, b), tuple(fields)) + [None, None])
+    packed, it, width, trace = fn(dealt, n_valid)
+    res_def, fields = out_def
+    res = jax.tree.unflatten(res_def, unpack(undeal(packed, b), tuple(fields)))
     return res, it, width, trace

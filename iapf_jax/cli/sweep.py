@@ -11,11 +11,12 @@ import numpy as np
 from .. import sweep as sw
 from ..cache import cache_disabled, default_cache_dir
 from ..cluster import DASK_HINT, CallFailed, CallInfo, ClusterError, DaskExecutor, connect, local_client
-from ..io.config import load_config
+from ..io.config import load_team_or_config
 from ..io.manifest import Finished, finished_table, sweep_manifest
 from ..io.store import SweepStore, summarize_table
 from ..io.tables import DATASET, FORMATS, TableError, format_for, is_dataset
 from ..programs import compile_note
+from ..team import TeamProblem
 from ..types import MAX_STEPS_LIMIT, Options, Status
 from .common import UsageError, add_cache, add_method, add_precision, check_output_path, dtype_of, parent, set_precision
 from .progress import add_progress, bar, wanted
@@ -186,9 +187,16 @@ def main(args) -> int:
     if n_chunks > MAX_CHUNKS:
         raise UsageError(f"--chunk {chunk} cuts the sweep into {n_chunks:,} chunks (at most {MAX_CHUNKS:,}): raise it")
     dtype = dtype_of(args.precision)
-    loaded = [load_config(p, dtype) for p in args.configs]
+    loaded = [load_team_or_config(p, dtype) for p in args.configs]
     names = _names(args.configs, loaded)
     problems = [dataclasses.replace(p, name=n) for p, n in zip(loaded, names)]
+    try:  # teams: gains only, and not mixed with one-robot configs
+        sw.check_team_sweep(problems, spec)
+    except sw.SweepError as err:
+        raise UsageError(str(err)) from None
+    teams = [str(path) for path, prob in zip(args.configs, problems) if isinstance(prob, TeamProblem)]
+    if teams and args.method not in ("iapf", "iapf_plus"):
+        raise UsageError(f"--method {args.method}: a team plans with iapf or iapf_plus ({teams[0]} is a team)")
     options = [
         Options(method=args.method, aux=not args.no_aux, max_steps=args.max_steps or p.max_steps) for p in problems
     ]

@@ -20,18 +20,22 @@ Nothing here does I/O or prints. Tables on disk and the resumable store are
 from .runner import MAX_RECORD_ROWS as MAX_RECORD_ROWS
 from .runner import Executor as Executor
 from .runner import batch_inputs as batch_inputs
+from .runner import check_team_sweep as check_team_sweep
 from .runner import chunk_rows as chunk_rows
 from .runner import iter_chunks as iter_chunks
 from .runner import record_rows as record_rows
 from .runner import run_chunk as run_chunk
 from .runner import run_sweep as run_sweep
 from .runner import status_labels as status_labels
+from .runner import team_batch_inputs as team_batch_inputs
+from .runner import team_columns as team_columns
 from .spec import AXES as AXES
 from .spec import MAX_GRID_VALUES as MAX_GRID_VALUES
 from .spec import MAX_RUNS as MAX_RUNS
 from .spec import METRICS as METRICS
 from .spec import POINT_AXES as POINT_AXES
 from .spec import RANDOM_BLOCK as RANDOM_BLOCK
+from .spec import TEAM_METRICS as TEAM_METRICS
 from .spec import Chunk as Chunk
 from .spec import Columns as Columns
 from .spec import Grid as Grid
@@ -65,8 +69,10 @@ __all__ = (
     "SweepError",
     "SweepSpec",
     "SweepTooLarge",
+    "TEAM_METRICS",
     "aggregate",
     "batch_inputs",
+    "check_team_sweep",
     "check_sweep",
     "chunk_rows",
     "chunks",
@@ -79,4 +85,6 @@ __all__ = (
     "status_labels",
     "summarize",
     "summarize_pieces",
+    "team_batch_inputs",
+    "team_columns",
 )

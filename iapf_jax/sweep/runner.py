@@ -22,22 +22,26 @@ from typing import Any, Protocol, TypeVar
 import jax
 import numpy as np
 
-from ..batch import plan_batch
+from ..batch import plan_batch, plan_team_batch
 from ..layout import host_env, pad_host
+from ..team import Team, TeamProblem, TeamResult
 from ..types import Options, Params, Problem, Result, Status
-from .spec import MAX_RUNS, Chunk, Columns, SweepError, SweepSpec, check_sweep, chunks
+from .spec import MAX_RUNS, POINT_AXES, Chunk, Columns, SweepError, SweepSpec, check_sweep, chunks
 
 __all__ = [
     "Executor",
     "K",
     "MAX_RECORD_ROWS",
     "batch_inputs",
+    "check_team_sweep",
     "chunk_rows",
     "iter_chunks",
     "record_rows",
     "run_chunk",
     "run_sweep",
     "status_labels",
+    "team_batch_inputs",
+    "team_columns",
 ]
 
 K = TypeVar("K", bound=Hashable)
@@ -111,6 +115,45 @@ def batch_inputs(problem: Problem, values: Columns, dtype, n_obstacles: int | No
     return starts, Params(**leaves), env
 
 
+def team_batch_inputs(problem: TeamProblem, values: Columns, dtype, n_obstacles: int | None = None):
+    """:func:`batch_inputs` of a team problem: the shared :class:`~iapf_jax.team.Team`, (B,)-leaf params
+    and the env, NumPy arrays in ``dtype``. Gain axes only (a team has no one start or goal to sweep)."""
+    dtype = np.dtype(dtype)
+    b = len(next(iter(values.values())))
+    points = [k for k in POINT_AXES if k in values]
+    if points:
+        raise SweepError(f"a team config sweeps gains only, not {', '.join(points)} (its robots' places are its own)")
+    team = Team._make(np.asarray(x, dtype) for x in problem.team)
+    leaves: dict[str, Any] = {}
+    for name in Params._fields:
+        base = float(np.asarray(getattr(problem.params, name)))
+        leaves[name] = np.broadcast_to(np.asarray(values.get(name, base), dtype), (b,)).copy()
+    env = host_env(problem.env, dtype)
+    if n_obstacles is not None:
+        env = pad_host(env, n_obstacles)
+    return team, Params(**leaves), env
+
+
+def team_columns(res: TeamResult, n: int) -> Columns:
+    """The metric columns of ``n`` team runs: :data:`~iapf_jax.sweep.spec.METRICS` read for a team (status
+    and steps the team's; ``e_rg`` the largest goal distance left, ``d_trav`` the robots' paths summed,
+    ``min_clearance`` the least of any robot to a disc or another robot, ``final_x``/``final_y`` robot
+    0's) and :data:`~iapf_jax.sweep.spec.TEAM_METRICS` (robots reached, the least robot-robot gap)."""
+    res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
+    robots = res.robots
+    return dict(
+        status=status_labels(res.status),
+        steps=res.steps.astype(np.int32),
+        e_rg=robots.e_rg.max(axis=1),
+        d_trav=robots.d_trav.sum(axis=1),
+        min_clearance=robots.min_clearance.min(axis=1),
+        final_x=robots.final[:, 0, 0].copy(),
+        final_y=robots.final[:, 0, 1].copy(),
+        robots_reached=(robots.status == Status.REACHED).sum(axis=1).astype(np.int32),
+        min_separation=res.min_separation,
+    )
+
+
 def status_labels(codes: np.ndarray) -> np.ndarray:
     """(R,) :class:`Status` codes -> (R,) labels (``"reached"``, ...), the ``status`` column."""
     return np.asarray(Status.labels())[np.asarray(codes)]
@@ -139,6 +182,10 @@ def run_chunk(
     # Pad to the chunk (one compiled shape) by repeating the last row; the padding is
     # never run by the pool engine (plan_batch's ``valid``): a short chunk costs its own runs only.
     padded = {k: np.concatenate([v, np.repeat(v[-1:], chunk - n)]) for k, v in values.items()}
+    if isinstance(problem, TeamProblem):  # a team to a lane of the same pool
+        team, params, env = team_batch_inputs(problem, padded, dtype, n_obstacles)
+        teams = plan_team_batch(team, params, env, dataclasses.replace(options, record=False), valid=n)
+        return {**values, **team_columns(teams, n)}
     starts, params, env = batch_inputs(problem, padded, dtype, n_obstacles)
     res = plan_batch(starts, params, env, dataclasses.replace(options, record=False), valid=n)
     res = jax.tree.map(lambda x: np.asarray(x)[:n], res)
@@ -178,6 +225,16 @@ def chunk_rows(
         **cols,
     }
     return rows if encode is None else encode(rows)
+
+
+def check_team_sweep(problems: Sequence[Problem | TeamProblem], spec: SweepSpec) -> None:
+    """SweepError unless the problems are all teams or all one robot, and a team sweep sweeps gains only."""
+    teams = [isinstance(p, TeamProblem) for p in problems]
+    if any(teams) and not all(teams):
+        raise SweepError("a sweep's configs are all teams or all one robot (their tables have other columns)")
+    points = [k for k in POINT_AXES if k in spec.names]
+    if any(teams) and points:
+        raise SweepError(f"a team config sweeps gains only, not {', '.join(points)} (its robots' places are its own)")
 
 
 def _options_per_problem(problems: Sequence[Problem], options) -> list[Options]:
@@ -229,6 +286,7 @@ def iter_chunks(
     retried, a killed worker's chunks are run again elsewhere).
     """
     check_sweep(spec, len(problems), dtype, max_runs)
+    check_team_sweep(problems, spec)
     per_problem = _options_per_problem(problems, options)
     # worlds of different sizes padded to the largest: one compiled program for all
     counts = {int(np.shape(p.env.obstacles)[0]) for p in problems}
@@ -288,7 +346,7 @@ def run_sweep(
       (``spec.names``, float64) and :data:`~iapf_jax.sweep.spec.METRICS` (``status`` as labels).
       ``iapf_jax.io.tables.write_table`` writes it as Parquet or CSV.
     """
-    problems = [problems] if isinstance(problems, Problem) else list(problems)
+    problems = [problems] if isinstance(problems, (Problem, TeamProblem)) else list(problems)
     total, done, parts = len(problems) * spec.runs, 0, []
     for ch, cols in iter_chunks(
         problems,

@@ -33,6 +33,7 @@ __all__ = [
     "SweepError",
     "SweepSpec",
     "SweepTooLarge",
+    "TEAM_METRICS",
     "check_dtype",
     "check_sweep",
     "chunks",
@@ -47,6 +48,8 @@ POINT_AXES = ("start_x", "start_y", "goal_x", "goal_y")
 AXES = GAINS + POINT_AXES
 # Metric columns, in table order, after "config", "run" and the axis columns.
 METRICS = ("status", "steps", "e_rg", "d_trav", "min_clearance", "final_x", "final_y")
+# A team sweep's columns after those (iapf_jax.sweep.runner.team_columns).
+TEAM_METRICS = ("robots_reached", "min_separation")
 # Random samples are drawn in blocks of this many, each from its own seed (see SweepSpec).
 RANDOM_BLOCK = 65536
 # Default limit of runs in one sweep (run_sweep(max_runs=...), iapf sweep --max-runs).
