@@ -10,7 +10,8 @@ process set up as ``iapf run --planner best`` (its XLA flags):
 ``--suite DIR`` (``iapf suite generate``) plans that suite's worlds and prints the length / shortest-path
 ratios (median, p90) and the least clearance (p10). ``--cull K``: the runs with ``obstacle_loop="culled"``
 and ``cull_k=K`` (a neighbour list of K obstacles chosen every R moves). ``--precision float32``: the
-worlds, gains and options in float32 (x64 stays on, as in ``iapf run --precision float32``).
+worlds, gains and options in float32 (x64 stays on, as in ``iapf run --precision float32``). ``--guide``:
+with the coarse guide's pass (``PortfolioOptions(guide=True)``, ``iapf run --planner best``'s default).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ def main() -> None:
     ap.add_argument("--cull", type=int, default=0, help="neighbour list of K obstacles (default 0: the full sum)")
     ap.add_argument("--cull-every", type=int, default=8, help="moves between neighbour lists (default 8)")
     ap.add_argument("--precision", choices=["float64", "float32"], default="float64")
+    ap.add_argument("--guide", action="store_true", help="PortfolioOptions(guide=True): the coarse guide's pass")
     args = ap.parse_args()
     jax.config.update("jax_enable_x64", True)
     dt = jnp.float64 if args.precision == "float64" else jnp.float32
@@ -62,7 +64,7 @@ def main() -> None:
     gains, mirror = default_gains(dt), default_mirror()
 
     def call():
-        return ia.plan_portfolio(starts, env, gains, opts, PortfolioOptions(), mirror=mirror)
+        return ia.plan_portfolio(starts, env, gains, opts, PortfolioOptions(guide=args.guide), mirror=mirror)
 
     t = time.perf_counter()
     res = call()
@@ -76,7 +78,8 @@ def main() -> None:
     print(f"CPU: {cpu_model()}, {len(jax.devices())} host devices; {len(ws)} worlds, {args.precision}")
     print(f"first call {first:.1f} s (compile included); warm: median {med:.3f} s of {args.repeats} "
           f"(min {min(times):.3f}, max {max(times):.3f}), {len(ws) / med:,.0f} plans/s; "
-          f"reached {np.mean(res.status == ia.Status.REACHED):.1%}")  # fmt: skip
+          f"reached {np.mean(res.status == ia.Status.REACHED):.1%}; "
+          f"guided answers {np.sum(res.winner <= -2)}")  # fmt: skip
     if shortest is not None:
         ratio = np.asarray(res.length) / shortest
         ok = np.isfinite(ratio)

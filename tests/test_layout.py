@@ -16,7 +16,7 @@ ROOT = PKG.parent
 # Layers, lowest first: a module may import its own layer and the layers below.
 CORE = {"_version", "types", "potentials", "loops", "planner", "batch", "metrics", "sweep", "paper"}
 CORE |= {"worlds", "shortest", "collision", "shortcut", "portfolio", "cache", "cluster", "layout", "util"}
-CORE |= {"tuning", "process", "programs", "team", "motion_worlds"}
+CORE |= {"tuning", "process", "programs", "team", "motion_worlds", "guide"}
 LAYER = {"core": 0, "io": 1, "plotting": 1, "cli": 2}
 
 

@@ -13,7 +13,7 @@ from iapf_jax.io.config import ConfigError, load_config, problem_from_dict
 from iapf_jax.io.suite import INDEX_COLUMNS, load_world, read_suite, write_suite
 from iapf_jax.io.tables import read_table
 from iapf_jax.motion_worlds import MOTION_FAMILIES
-from iapf_jax.worlds import CLEARANCE, FAMILIES, World, generate, generate_world
+from iapf_jax.worlds import ANY_MAP, CLASSIC, CLEARANCE, FAMILIES, World, generate, generate_world
 
 HAS_GEOMETRY = all(__import__("importlib").util.find_spec(m) for m in ("shapely", "networkx"))
 
@@ -54,11 +54,35 @@ def test_world_i_does_not_depend_on_how_many_are_drawn_and_seeds_differ():
 def test_every_family_keeps_start_and_goal_clear(family):
     for w in generate(family, 20, 11):
         assert len(w.obstacles) > 0
-        assert w.start[0] == 0.0 and w.goal[0] == 10.0
+        if family in CLASSIC:
+            assert w.start[0] == 0.0 and w.goal[0] == 10.0 and w.field == 10.0
+        else:  # anywhere in the field
+            assert np.all((w.start > 0) & (w.start < w.field) & (w.goal > 0) & (w.goal < w.field))
         for p in (w.start, w.goal):
             gap = np.hypot(*(w.obstacles[:, :2] - p).T) - w.obstacles[:, 2] - w.robot_radius
             assert gap.min() >= CLEARANCE
         assert np.all(w.obstacles[:, 2] >= 0) and np.all(np.isfinite(w.obstacles))
+
+
+@pytest.mark.parametrize("family", ANY_MAP)
+def test_any_map_families_have_a_way_and_vary_their_ends(family):
+    """Every drawn world has a collision-free way (the shortest path's upper bound is finite; the walls of
+    rooms and mazes have doors); starts and goals point every way; fields of 5-40 in `scaled`."""
+    pytest.importorskip("shapely")
+    from iapf_jax.shortest import shortest_path
+
+    ws = generate(family, 24, 2026)
+    for w in ws[:3]:
+        sp = shortest_path(w.start, w.goal, w.obstacles, w.robot_radius, sides=12)
+        assert np.isfinite(sp.upper) and sp.lower <= sp.upper
+    heading = np.array([np.arctan2(*(w.goal - w.start)[::-1]) for w in ws])
+    assert np.ptp(heading) > np.pi  # not all to the right
+    fields = np.array([w.field for w in ws])
+    if family == "scaled":
+        assert fields.min() >= 5.0 and fields.max() <= 40.0 and fields.max() / fields.min() > 3
+    else:
+        assert np.all(fields == 10.0)
+    assert set(ANY_MAP) | set(CLASSIC) == set(FAMILIES)
 
 
 def test_point_family_and_robot_radius_override():

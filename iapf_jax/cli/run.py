@@ -86,6 +86,13 @@ def add_parser(sub) -> None:
         help=f"with --planner best: the least clearance of the path, every segment M or more from every disc "
         f"plus the robot radius (default {PORTFOLIO_MARGIN}: 1%% of the paper's 10 x 10 field)",
     )
+    p.add_argument(
+        "--no-guide",
+        dest="guide",
+        action="store_false",
+        help="with --planner best: no coarse guide where the portfolio fails or its path is long "
+        "(docs/any-map.md, 'The coarse guide')",
+    )
     p.add_argument("--path", action="store_true", help="with --json: add the path ([[x, y], ...]) and its length")
     p.add_argument(
         "--plot",
@@ -110,6 +117,8 @@ def main(args) -> int:
     if args.planner == "best" and (args.method != "iapf" or args.no_aux):
         raise UsageError("--planner best: picks its own method; drop --method and --no-aux")
     best = args.planner == "best"
+    if not args.guide and not best:
+        raise UsageError("--no-guide: goes with --planner best (the paper's planner has no guide)")
     if args.margin is not None and not best:
         raise UsageError("--margin: goes with --planner best (the paper's planner keeps no margin)")
     if args.margin is not None and not (math.isfinite(args.margin) and args.margin >= 0):
@@ -328,21 +337,22 @@ def _run_team(args, path, prob: TeamProblem) -> tuple[dict, list[np.ndarray]]:
     return row, robot_paths or [np.asarray(prob.team.starts[:1])]
 
 
-def plan_best(problems, precision: str, margin: float | None = None):
+def plan_best(problems, precision: str, margin: float | None = None, guide: bool = True):
     """``plan_portfolio`` of the configs ``problems`` (each its own world, tol and start; the longest step
-    limit of them): (PortfolioResult, gains, mirror flags) -- what ``--planner best`` and ``iapf serve`` run."""
+    limit of them), with the coarse guide's pass unless ``guide`` is False: (PortfolioResult, gains, mirror
+    flags) -- what ``--planner best`` and ``iapf serve`` run."""
     dtype = dtype_of(precision)
     env = stack_envs([p.env for p in problems])
     starts = np.stack([np.asarray(p.start, dtype) for p in problems])
     tol = np.stack([np.asarray(p.params.tol, dtype) for p in problems])
     opts = dataclasses.replace(PORTFOLIO_OPTIONS, max_steps=max(p.max_steps for p in problems))
     gains, mirror = default_gains(dtype), default_mirror()
-    settings = PortfolioOptions(margin=PORTFOLIO_MARGIN if margin is None else margin)
+    settings = PortfolioOptions(margin=PORTFOLIO_MARGIN if margin is None else margin, guide=guide)
     return plan_portfolio(starts, env, gains, opts, settings, tol=tol, mirror=mirror), gains, mirror
 
 
 def _run_best(args, problems):
-    res, gains, mirror = plan_best(problems, args.precision, args.margin)
+    res, gains, mirror = plan_best(problems, args.precision, args.margin, args.guide)
     rows, paths = [], []
     for i, (path, prob) in enumerate(zip(args.configs, problems)):
         poly = res.path(i)

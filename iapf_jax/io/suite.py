@@ -26,7 +26,7 @@ import numpy as np
 
 from ..shortest import DEFAULT_SIDES, ShortestPath, shortest_path
 from ..types import Env, Params, Problem
-from ..worlds import World
+from ..worlds import FIELD, World
 from .atomic import process_alive
 from .config import ConfigError, config_dir, dump_config, load_config
 from .tables import read_table, write_table
@@ -95,6 +95,8 @@ def world_toml(world: World, params: Params, max_steps: int, shortest: ShortestP
         f"seed = {world.seed}",
         f"index = {world.index}",
     ]
+    if world.field != FIELD:  # a field of another size (the `scaled` family); 10 when absent
+        meta.append(f"field = {_toml_float(world.field)}")
     if shortest is not None:
         meta += [
             f"shortest_lower = {_toml_float(shortest.lower)}",
@@ -129,6 +131,7 @@ def load_world(path) -> tuple[World, dict]:
         goal=np.asarray(env["goal"], float),
         obstacles=obstacles,
         robot_radius=float(env.get("robot_radius", 0.0)),
+        field=float(meta.get("field", FIELD)),
     )
     return world, meta
 

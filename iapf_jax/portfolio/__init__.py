@@ -17,6 +17,10 @@ from .defaults import DEFAULT_PORTFOLIO as DEFAULT_PORTFOLIO
 from .defaults import PORTFOLIO_OPTIONS as PORTFOLIO_OPTIONS
 from .defaults import default_gains as default_gains
 from .defaults import default_mirror as default_mirror
+from .guided import guide_pass as guide_pass
+from .guided import plan_guided as plan_guided
+from .options import GUIDE as GUIDE
+from .options import LED as LED
 from .options import PORTFOLIO_MARGIN as PORTFOLIO_MARGIN
 from .options import PortfolioBatch as PortfolioBatch
 from .options import PortfolioOptions as PortfolioOptions
@@ -26,14 +30,18 @@ from .plan import score_gains as score_gains
 
 __all__ = [
     "DEFAULT_PORTFOLIO",
+    "GUIDE",
+    "LED",
+    "PORTFOLIO_MARGIN",
     "PORTFOLIO_OPTIONS",
     "PortfolioBatch",
     "PortfolioOptions",
-    "PORTFOLIO_MARGIN",
     "PortfolioResult",
     "Stages",
     "default_gains",
     "default_mirror",
+    "guide_pass",
+    "plan_guided",
     "plan_portfolio",
     "score_gains",
 ]

@@ -15,7 +15,7 @@ from ..shortcut import DEFAULT_PASSES, DEFAULT_SIZE
 from ..types import GAINS, Env, ObstacleLoop, Options, Params, Status
 from ..util import finite_or_none
 
-__all__ = ["PORTFOLIO_MARGIN", "PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
+__all__ = ["GUIDE", "LED", "PORTFOLIO_MARGIN", "PortfolioBatch", "PortfolioOptions", "PortfolioResult"]
 
 
 class PortfolioResult(NamedTuple):
@@ -33,7 +33,8 @@ class PortfolioResult(NamedTuple):
       n_points: (W,) int32 vertices of the polyline.
       length: (W,) polyline length (inf when no path was found).
       d_trav: (W,) the winning run's own path length (D_trav).
-      winner: (W,) int32 index of the winning gain set (-1: none reached).
+      winner: (W,) int32 index of the winning gain set (-1: none reached; :data:`LED` / :data:`GUIDE`: the
+        coarse guide's answer, ``PortfolioOptions(guide=True)``).
       reached: (W, K) bool: which gain sets reached the goal.
       steps: (W, K) int32 steps of every run.
       final: (W, K, 2) the final point of every run, in the world (a mirrored run's reflected back).
@@ -69,18 +70,24 @@ class PortfolioResult(NamedTuple):
         poly = self.path(i)
         won = int(self.winner[i])
         final = poly[-1] if len(poly) else self.final[i, 0]  # no path: where gain set 0's run ended
+        found = won >= 0 or len(poly) > 0  # a gain set's path, or the coarse guide's (winner LED or GUIDE)
         return {
             "status": Status(int(self.status[i])).label,
             "steps": int(self.steps[i, won]) if won >= 0 else int(self.steps[i, 0]),
-            "e_rg": finite_or_none(np.hypot(*(final - np.asarray(goal)))) if won >= 0 else None,
+            "e_rg": finite_or_none(np.hypot(*(final - np.asarray(goal)))) if found else None,
             "d_trav": finite_or_none(self.d_trav[i]),
             "length": finite_or_none(self.length[i]),
             "gains": {k: float(np.asarray(getattr(gains, k))[won]) for k in _RECORD_GAINS} if won >= 0 else None,
             "mirrored": bool(np.asarray(mirror)[won]) if won >= 0 else None,
+            "guide": {LED: "field", GUIDE: "polyline"}.get(won),
             "final": [float(final[0]), float(final[1])],
-            "min_clearance": finite_or_none(self.clearance[i]) if won >= 0 else None,
+            "min_clearance": finite_or_none(self.clearance[i]) if found else None,
         }
 
+
+# ``PortfolioResult.winner`` of an answer of the coarse guide (:mod:`.guided`): the field led along the
+# guide, the guide's own polyline.
+LED, GUIDE = -2, -3
 
 # The gain-set fields a record names: the gains and the step length.
 _RECORD_GAINS = (*GAINS, "c")
@@ -109,6 +116,11 @@ class PortfolioOptions:
         (docs/any-map.md, "The clearance margin"). A world of another scale wants its own.
         It is an argument of the compiled programs, not part of them: another margin compiles nothing.
       shortcut: False keeps the runs' own paths (resampled to ``size`` points).
+      guide: True: where the portfolio found no path, or one longer than ``guide_long`` times the
+        straight line, the coarse guide is tried (:func:`iapf_jax.portfolio.guided.guide_pass`: the field
+        led along a grid path among the inflated discs, and that path itself, both shortcut at the
+        margin); the shortest collision-free answer is kept. ``iapf run --planner best`` sets it.
+      guide_long: the length / straight-line ratio above which a found path is tried against the guide.
     """
 
     top: int = 4
@@ -116,6 +128,8 @@ class PortfolioOptions:
     passes: int = DEFAULT_PASSES
     margin: float = PORTFOLIO_MARGIN
     shortcut: bool = True
+    guide: bool = False
+    guide_long: float = 1.25
 
     def __post_init__(self):
         for name in ("top", "size", "passes"):
@@ -131,6 +145,11 @@ class PortfolioOptions:
         m = self.margin
         if isinstance(m, (bool, np.bool_)) or not isinstance(m, numbers.Real) or not math.isfinite(m) or m < 0:
             raise ValueError(f"PortfolioOptions: margin must be a finite number >= 0, got {m!r}")
+        if not isinstance(self.guide, (bool, np.bool_)):
+            raise ValueError(f"PortfolioOptions: guide must be True or False, got {self.guide!r}")
+        g = self.guide_long
+        if isinstance(g, (bool, np.bool_)) or not isinstance(g, numbers.Real) or not math.isfinite(g) or g < 1:
+            raise ValueError(f"PortfolioOptions: guide_long must be a finite number >= 1, got {g!r}")
         object.__setattr__(self, "margin", float(m))
         if not isinstance(self.shortcut, bool):
             raise ValueError(f"PortfolioOptions: shortcut must be True or False, got {self.shortcut!r}")

@@ -11,6 +11,7 @@ from ..planner import as_start
 from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
 from .candidates import Stages, candidates
 from .defaults import PORTFOLIO_OPTIONS, default_gains, default_mirror
+from .guided import guide_pass
 from .options import PortfolioBatch, PortfolioOptions, PortfolioResult
 from .runs import host_inputs, mirror_flags, run_all
 
@@ -78,7 +79,8 @@ def plan_portfolio(
     # costs as much as a real one); a bucket of many worlds in calls of at most batch.max_worlds
     pieces = batch.split(env, w)
     if len(pieces) == 1:
-        return _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages)
+        res = _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages)
+        return guide_pass(res, starts, env, tol, settings) if settings.guide and is_per_world(env, w) else res
     out: dict[str, np.ndarray] = {}
     for rows, n in pieces:
         sub = take_rows(env, rows)
@@ -91,7 +93,8 @@ def plan_portfolio(
             if f not in out:
                 out[f] = np.zeros((w,) + x.shape[1:], x.dtype)
             out[f][rows] = x
-    return PortfolioResult(**out)
+    res = PortfolioResult(**out)
+    return guide_pass(res, starts, env, tol, settings) if settings.guide and is_per_world(env, w) else res
 
 
 def _checked_starts(starts) -> np.ndarray:
