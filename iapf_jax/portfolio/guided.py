@@ -27,14 +27,25 @@ from ..batch import plan_batch
 from ..collision import host_clearance
 from ..guide import DEFAULT_CELLS, Guide, coarse_guide
 from ..layout import env_axes, host_env, map_per_run, take_rows
+from ..programs import stored_jit
 from ..shortcut import shortcut
 from ..types import Options, Params, Status
 from .options import GUIDE, LED
 
-__all__ = ["GUIDE", "GUIDED_GAINS", "LED", "LEG_STEPS", "SUBGOAL_TOL", "GuidedResult", "guide_pass", "plan_guided"]
+__all__ = [
+    "GUIDE",
+    "GUIDED_GAINS",
+    "LED",
+    "LEG_STEPS",
+    "SUBGOAL_TOL",
+    "GuidedResult",
+    "guide_pass",
+    "plan_guided",
+    "shortcut_rows",
+]
 
 # The gains of the field between two corners: the portfolio's second set (a strong pull, short reach),
-# chosen on training worlds (seed 7; docs/any-map.md, "The coarse guide").
+# taken as it is (not tuned for the guide: docs/any-map.md, "The coarse guide").
 GUIDED_GAINS = Params(xi=0.21, eta=0.1, r=1.5, m=1.0, n_aux=10.0, n_adapt=1.0, c=0.2, tol=0.01)
 # A corner other than the goal counts as reached this close (the field then heads for the next).
 SUBGOAL_TOL = 0.3
@@ -148,14 +159,7 @@ def plan_guided(
     length = np.full(w, np.inf)
     if len(done):
         joined = [np.concatenate(paths[i]) for i in done]
-        t = max(len(p) for p in joined)
-        padded = np.stack([_pad_rows(p, t) for p in joined]).astype(dtype)
-        count = np.array([len(p) for p in joined], np.int32)
-        sub = take_rows(host_env(env, dtype), done)
-        sc = jax.vmap(lambda p, c, e: shortcut(p, c, e, size, passes, margin), in_axes=(0, 0, env_axes(sub)))(
-            jnp.asarray(padded), jnp.asarray(count), sub
-        )
-        sc = jax.tree.map(np.asarray, sc)
+        sc = shortcut_rows(joined, take_rows(host_env(env, dtype), done), size, passes, margin)
         ok = sc.ok
         points[done[ok]] = sc.points[ok]
         n_points[done[ok]] = sc.n_points[ok]
@@ -218,21 +222,31 @@ def _guide_polylines(guides, env, settings) -> list[tuple[float, tuple | None]]:
     out: list[tuple[float, tuple | None]] = [(np.inf, None)] * len(guides)
     if not have:
         return out
-    t = max(len(guides[k].corners) for k in have)
-    dtype = np.asarray(env.obstacles).dtype
-    pad = np.stack([_pad_rows(guides[k].corners, t) for k in have]).astype(dtype)
-    count = np.array([len(guides[k].corners) for k in have], np.int32)
     sub = take_rows(env, np.asarray(have))
-    sc = jax.vmap(
-        lambda p, c, e: shortcut(p, c, e, settings.size, settings.passes, settings.margin),
-        in_axes=(0, 0, env_axes(sub)),
-    )(jnp.asarray(pad), jnp.asarray(count), sub)
-    sc = jax.tree.map(np.asarray, sc)
+    sc = shortcut_rows([guides[k].corners for k in have], sub, settings.size, settings.passes, settings.margin)
     for j, k in enumerate(have):
         if sc.ok[j]:
             out[k] = (float(sc.length[j]), (sc.points[j], sc.n_points[j]))
     return out
 
 
-def _shortcut_one(p, c, e, size: int, passes: int, margin: float):
-    return shortcut(p, c, e, size, passes, margin)
+def shortcut_rows(paths: list[np.ndarray], env, size: int, passes: int, margin: float):
+    """:func:`~iapf_jax.shortcut.shortcut` of each path of ``paths`` ((T_i, 2) each) in its world (row i of
+    ``env``, host, per world), host NumPy out. The rows and the points are padded to powers of two (at
+    least 8 rows, 64 points): few compiled shapes, kept by the program store."""
+    w, t = len(paths), max(len(p) for p in paths)
+    rows, pts = _bucket(w), max(64, 1 << (t - 1).bit_length())
+    dtype = np.asarray(env.obstacles).dtype
+    padded = np.stack([_pad_rows(p, pts) for p in paths] + [_pad_rows(paths[-1], pts)] * (rows - w)).astype(dtype)
+    count = np.array([len(p) for p in paths] + [len(paths[-1])] * (rows - w), np.int32)
+    env_b = map_per_run(env, functools.partial(_pad_rows, b=rows))
+    sc = _shortcut_program(jnp.asarray(padded), jnp.asarray(count), env_b, margin, size, passes)
+    return jax.tree.map(lambda x: np.asarray(x)[:w], sc)
+
+
+# The margin is an argument, not a static setting (as the portfolio's own shortcut programs).
+@stored_jit(static_argnames=("size", "passes"))
+def _shortcut_program(points, count, env, margin, size: int, passes: int):
+    return jax.vmap(lambda p, c, e: shortcut(p, c, e, size, passes, margin), in_axes=(0, 0, env_axes(env)))(
+        points, count, env
+    )
