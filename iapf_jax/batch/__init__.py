@@ -43,6 +43,7 @@ from ..types import (
 )
 from .pool import auto_lanes as auto_lanes
 from .pool import auto_segment as auto_segment
+from .pool import checked_valid as checked_valid
 from .pool import run_pool
 from .shard import batch_devices as batch_devices
 from .shard import sharded_pool
@@ -63,6 +64,7 @@ __all__ = [
     "auto_team_lanes",
     "batch_devices",
     "blocks_needed",
+    "checked_valid",
     "host_trace",
     "lane_utilisation",
     "plan_batch",
@@ -291,15 +293,7 @@ def _settings(starts, params, env, options, engine, lanes, segment, devices, val
     segment = auto_segment(options.max_steps) if segment is None else int(segment)
     if lanes < 1 or segment < 1:
         raise ValueError("lanes and segment must be positive")
-    valid = b if valid is None else valid
-    if not isinstance(valid, jax.core.Tracer):
-        v = np.asarray(valid)
-        if isinstance(valid, bool) or v.ndim != 0 or v.dtype.kind not in "iu":
-            raise ValueError(f"valid must be an int (the real rows), got {valid!r}")
-        if not 0 <= int(valid) <= b:
-            raise ValueError(f"valid must be in 0..{b} (the real rows of {b}), got {int(valid)}")
-    # a host int32 (no eager conversion program to compile), or the traced value inside a user's jit
-    valid = jnp.asarray(valid, jnp.int32) if isinstance(valid, jax.core.Tracer) else np.int32(valid)
+    valid = checked_valid(valid, b)
     return starts, params, env, valid, options, engine, lanes, segment, devs
 
 

@@ -16,6 +16,7 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import potentials as pot
 from ..layout import batch_axes, take
@@ -27,6 +28,7 @@ __all__ = [
     "LaneProgram",
     "auto_lanes",
     "auto_segment",
+    "checked_valid",
     "robot_program",
     "run_lanes",
     "run_pool",
@@ -78,6 +80,21 @@ def auto_lanes(n_obstacles: int, options: Options, dtype=None, runs_per_device: 
     if n_obstacles >= 32:
         return _MAX_LANES
     return max(1, min(_MAX_LANES, _POOL_ELEMENTS // max(n_obstacles, 1)))
+
+
+def checked_valid(valid, b: int):
+    """A batch's ``valid`` (its first real rows; None: all ``b``) checked: a host int32 (no eager
+    conversion program to compile), or the traced () int inside a user's jit as it is, cast to int32.
+    ValueError unless an int in 0..b."""
+    valid = b if valid is None else valid
+    if isinstance(valid, jax.core.Tracer):
+        return jnp.asarray(valid, jnp.int32)
+    v = np.asarray(valid)
+    if isinstance(valid, bool) or v.ndim != 0 or v.dtype.kind not in "iu":
+        raise ValueError(f"valid must be an int (the real rows), got {valid!r}")
+    if not 0 <= int(valid) <= b:
+        raise ValueError(f"valid must be in 0..{b} (the real rows of {b}), got {int(valid)}")
+    return np.int32(valid)
 
 
 def stage_widths(w: int) -> tuple[int, ...]:

@@ -15,7 +15,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .. import potentials as pot
 from ..layout import check_env, env_axes
@@ -23,7 +22,7 @@ from ..loops import no_reverse_mode
 from ..programs import stored_jit
 from ..team import Team, TeamResult, cast_team, team_axes, team_stepper
 from ..types import Engine, Env, Options, Params, Status, check_params, literal_values
-from .pool import LaneProgram, auto_segment, run_lanes
+from .pool import LaneProgram, auto_segment, checked_valid, run_lanes
 from .shard import batch_devices, sharded_lanes
 
 __all__ = ["auto_team_lanes", "plan_team_batch", "team_program"]
@@ -124,13 +123,7 @@ def plan_team_batch(
     segment = auto_segment(options.max_steps) if segment is None else int(segment)
     if lanes < 1 or segment < 1:
         raise ValueError("lanes and segment must be positive")
-    valid = b if valid is None else valid
-    if not isinstance(valid, jax.core.Tracer):
-        if isinstance(valid, bool) or np.ndim(valid) or np.asarray(valid).dtype.kind not in "iu":
-            raise ValueError(f"valid must be an int (the real rows), got {valid!r}")
-        if not 0 <= int(valid) <= b:
-            raise ValueError(f"valid must be in 0..{b} (the real rows of {b}), got {int(valid)}")
-        valid = np.int32(valid)
+    valid = checked_valid(valid, b)
     if options.record:
         engine = "vmap"
     return _plan_team_batch(teams, params, env, reach, valid, options, engine, lanes, segment, devs, b)
