@@ -35,7 +35,9 @@ class Guide(NamedTuple):
     """A world's coarse guide.
 
     Attributes:
-      corners: (K, 2) the taut path, start first and goal last (collision-free at the margin).
+      corners: (K, 2) the taut path, start first and goal last: every segment tested clear by the margin
+        but the first and the last, from the start to a neighbouring cell and from one to the goal (the
+        answers made of it are shortcut with every kept segment tested).
       length: its length.
       grid_length: the length of the cell path before it was pulled taut.
     """

@@ -399,10 +399,16 @@ def _cups_any(rng, robot):
     half = rng.uniform(0.7, 1.2) + robot
     opens = _unit(rng.uniform(-np.pi, np.pi))
     depth = rng.uniform(1.0, 2.0)
-    cups = [_cup(goal - rng.uniform(0.5, 0.8) * opens, opens, half, depth, r)]
+    # the bottom row far enough from the goal that none of its discs comes within CLEARANCE (else the
+    # generator's clearance rule would drop them and hole the cup)
+    cups = [_cup(goal - (CLEARANCE + r + robot + rng.uniform(0.05, 0.4)) * opens, opens, half, depth, r)]
     for _ in range(int(rng.integers(1, 3))):
-        at = start + rng.uniform(0.3, 0.8) * (goal - start) + rng.uniform(-1.0, 1.0, 2)
-        cups.append(_cup(at, _unit(rng.uniform(-np.pi, np.pi)), rng.uniform(0.6, 1.4), rng.uniform(1.0, 2.5), r))
+        for _ in range(_MAX_DRAWS):  # drawn again where a disc would come near the start or the goal
+            at = start + rng.uniform(0.3, 0.8) * (goal - start) + rng.uniform(-1.0, 1.0, 2)
+            cup = _cup(at, _unit(rng.uniform(-np.pi, np.pi)), rng.uniform(0.6, 1.4), rng.uniform(1.0, 2.5), r)
+            if all(_clear_of(c[:2], r, (start, goal), robot) for c in cup):
+                cups.append(cup)
+                break
     discs = np.concatenate(cups)
     box = ((0.5, f - 0.5), (0.5, f - 0.5))
     return start, goal, np.concatenate([discs, _clutter(rng, start, goal, robot, 4, box=box, avoid=discs)]), f
@@ -431,8 +437,11 @@ def _mixed(rng, robot):
     mid = start + rng.uniform(0.4, 0.6) * (goal - start)
     half = rng.uniform(3.0, 4.5)
     wall = _wall_with_doors(mid - half * side, mid + half * side, [(rng.uniform(0.15, 0.85), 1.0 + 2 * robot)])
-    at = start + rng.uniform(0.2, 0.8) * (goal - start) + rng.uniform(-1.5, 1.5, 2)
-    cup = _cup(at, _unit(rng.uniform(-np.pi, np.pi)), rng.uniform(0.6, 1.2), rng.uniform(1.0, 2.0), 0.25)
+    for _ in range(_MAX_DRAWS):  # drawn again where a disc would come near the start or the goal
+        at = start + rng.uniform(0.2, 0.8) * (goal - start) + rng.uniform(-1.5, 1.5, 2)
+        cup = _cup(at, _unit(rng.uniform(-np.pi, np.pi)), rng.uniform(0.6, 1.2), rng.uniform(1.0, 2.0), 0.25)
+        if all(_clear_of(c[:2], 0.25, (start, goal), robot) for c in cup):
+            break
     structures = np.concatenate([wall, cup])
     box = ((0.5, f - 0.5), (0.5, f - 0.5))
     return start, goal, np.concatenate([structures, _clutter(rng, start, goal, robot, 6, box=box, avoid=structures)]), f

@@ -65,6 +65,20 @@ def test_every_family_keeps_start_and_goal_clear(family):
 
 
 @pytest.mark.parametrize("family", ANY_MAP)
+def test_any_map_layouts_keep_their_structures_whole(family):
+    """The generator drops a disc that comes within CLEARANCE of the start or goal; an any-map layout places
+    its walls and cups clear of both, so none is holed that way (20 worlds each)."""
+    import zlib
+
+    for i in range(20):
+        rng = np.random.default_rng(np.random.SeedSequence([2026, zlib.crc32(family.encode()), i]))
+        fam = FAMILIES[family]
+        assert fam.layout is not None
+        _, _, discs, _ = fam.layout(rng, fam.robot_radius)
+        assert len(generate_world(family, 2026, i).obstacles) == len(discs)
+
+
+@pytest.mark.parametrize("family", ANY_MAP)
 def test_any_map_families_have_a_way_and_vary_their_ends(family):
     """Every drawn world has a collision-free way (the shortest path's upper bound is finite; the walls of
     rooms and mazes have doors); starts and goals point every way; fields of 5-40 in `scaled`."""

@@ -252,7 +252,6 @@ def run_lanes(
                 new_st = fresh(lane, starting)
                 return jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
 
-            # a branch, not a select: a segment in which no lane starts a run skips every lane's init
             st = start(st)
             next_run = next_run + jnp.sum(starting, dtype=jnp.int32)
         inp = lane_inputs(lane)
@@ -278,7 +277,6 @@ def run_lanes(
             res = jax.vmap(program.finish, in_axes=(axes, 0))(inp, st)
             return jax.tree.map(lambda o, r: o.at[dest].set(r, mode="drop"), out, res)
 
-        # likewise the results: written in the segments where a run ended
         out = write(pl.out)
         # a finished lane goes idle (refilled at the next segment while runs are pending)
         return _Pool(

@@ -69,7 +69,8 @@ class GuidedResult(NamedTuple):
 
     Attributes:
       status: (W,) int32 REACHED where a collision-free (at the margin) shortcut path came of the legs;
-        else the status of the first leg that did not reach its corner (INVALID: no guide).
+        COLLIDED where the legs reached the goal but their shortcut was not clear; else the status of the
+        first leg that did not reach its corner (INVALID: no guide).
       points: (W, size, 2) the shortcut polyline (its first ``n_points``; the rest repeat the last).
       n_points: (W,) int32.
       length: (W,) its length (inf where none).
@@ -178,7 +179,7 @@ def guide_pass(result, starts, env, tol, settings, cells: int = DEFAULT_CELLS):
 
     Args:
       result: the portfolio's result for W worlds.
-      starts: (W, 2); env: the W worlds (host, per world); tol: (W,) or None (the gains' tol).
+      starts: (W, 2); env: the W worlds (host, per world); tol: the goal tolerance, one or (W,).
     """
     straight = np.hypot(*(np.asarray(env.goal, float) - np.asarray(starts, float)).T)
     todo = np.nonzero((result.status != Status.REACHED) | (result.length > settings.guide_long * straight))[0]
@@ -188,13 +189,15 @@ def guide_pass(result, starts, env, tol, settings, cells: int = DEFAULT_CELLS):
     discs = np.concatenate([np.asarray(sub.obstacles, float), np.asarray(sub.obstacle_radius, float)[..., None]], -1)
     mask = np.ones(discs.shape[:2], bool) if sub.obstacle_mask is None else np.asarray(sub.obstacle_mask)
     robot = np.broadcast_to(np.asarray(sub.robot_radius, float), (len(todo),))
-    goals = np.asarray(sub.goal, float)
+    goals = np.broadcast_to(np.asarray(sub.goal, float), (len(todo), 2))  # one goal shared, or one each
     guides = [
         coarse_guide(starts[i], goals[k], discs[k][mask[k]], robot[k], settings.margin, cells)
         for k, i in enumerate(todo)
     ]
-    tol_t = GUIDED_GAINS.tol if tol is None else np.asarray(tol)[todo]
-    led = plan_guided(np.asarray(starts)[todo], sub, guides, tol_t, settings.margin, size=settings.size)
+    tol_t = np.broadcast_to(np.asarray(tol, float), (len(starts),))[todo]
+    led = plan_guided(
+        np.asarray(starts)[todo], sub, guides, tol_t, settings.margin, size=settings.size, passes=settings.passes
+    )
     own = _guide_polylines(guides, sub, settings)
     out = {f: np.array(x, copy=True) for f, x in zip(result._fields, result)}
     for k, i in enumerate(todo):

@@ -61,7 +61,8 @@ class PortfolioResult(NamedTuple):
     def record(self, i: int, goal, gains: Params, mirror) -> dict:
         """A JSON-ready summary of world ``i``: status label, steps, E_rg, D_trav, length, the winning
         gain set and whether it ran mirrored, the final point (None where not finite or no set won).
-        Without a path, steps and the final point are gain set 0's run's (whose status is reported).
+        Without a path, steps and the final point are gain set 0's run's (whose status is reported); a
+        path of the coarse guide (``guide``: ``"field"`` or ``"polyline"``) has no gain set and no steps.
 
         Args:
           goal: (2,) the world's goal.
@@ -73,7 +74,7 @@ class PortfolioResult(NamedTuple):
         found = won >= 0 or len(poly) > 0  # a gain set's path, or the coarse guide's (winner LED or GUIDE)
         return {
             "status": Status(int(self.status[i])).label,
-            "steps": int(self.steps[i, won]) if won >= 0 else int(self.steps[i, 0]),
+            "steps": int(self.steps[i, won]) if won >= 0 else None if found else int(self.steps[i, 0]),
             "e_rg": finite_or_none(np.hypot(*(final - np.asarray(goal)))) if found else None,
             "d_trav": finite_or_none(self.d_trav[i]),
             "length": finite_or_none(self.length[i]),

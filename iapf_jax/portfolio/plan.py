@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..collision import host_clearance
-from ..layout import check_env, first_slots, is_per_world, pad_host, take_rows, unmirror_paths
+from ..layout import broadcast_per_run, check_env, first_slots, is_per_world, pad_host, take_rows, unmirror_paths
 from ..planner import as_start
 from ..types import ArrayLike, Env, Options, Params, Status, run_dtype
 from .candidates import Stages, candidates
@@ -80,7 +80,7 @@ def plan_portfolio(
     pieces = batch.split(env, w)
     if len(pieces) == 1:
         res = _plan_bucket(starts, env, gains, mirror, options, settings, tol, batch, stages)
-        return guide_pass(res, starts, env, tol, settings) if settings.guide and is_per_world(env, w) else res
+        return _guided(res, starts, env, gains, tol, settings)
     out: dict[str, np.ndarray] = {}
     for rows, n in pieces:
         sub = take_rows(env, rows)
@@ -93,8 +93,18 @@ def plan_portfolio(
             if f not in out:
                 out[f] = np.zeros((w,) + x.shape[1:], x.dtype)
             out[f][rows] = x
-    res = PortfolioResult(**out)
-    return guide_pass(res, starts, env, tol, settings) if settings.guide and is_per_world(env, w) else res
+    return _guided(PortfolioResult(**out), starts, env, gains, tol, settings)
+
+
+def _guided(res: PortfolioResult, starts, env, gains, tol, settings) -> PortfolioResult:
+    """``res`` after the coarse guide's pass (``settings.guide``): the worlds one per start (a shared one
+    broadcast), the goal tolerance ``tol`` or the gain sets' least."""
+    if not settings.guide:
+        return res
+    w = starts.shape[0]
+    worlds = env if is_per_world(env, w) else broadcast_per_run(env, w)
+    goal_tol = np.min(np.asarray(gains.tol)) if tol is None else tol
+    return guide_pass(res, starts, worlds, goal_tol, settings)
 
 
 def _checked_starts(starts) -> np.ndarray:
