@@ -247,12 +247,8 @@ def run_lanes(
             new = next_run + jnp.cumsum(idle, dtype=jnp.int32) - 1
             starting = idle & (new < n_valid)
             lane = jnp.where(starting, new, lane)
-
-            def start(st, lane=lane, starting=starting, idle=idle):
-                new_st = fresh(lane, starting)
-                return jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
-
-            st = start(st)
+            new_st = fresh(lane, starting)
+            st = jax.tree.map(lambda a, f: jnp.where(idle.reshape((-1,) + (1,) * (a.ndim - 1)), f, a), st, new_st)
             next_run = next_run + jnp.sum(starting, dtype=jnp.int32)
         inp = lane_inputs(lane)
         running = (lane < n) & (st.status == Status.RUNNING)
@@ -272,12 +268,8 @@ def run_lanes(
             lane_seg = lane_seg + running.astype(jnp.int32)
         done = st.status != Status.RUNNING
         dest = jnp.where(done & (lane < n), lane, n)
-
-        def write(out):
-            res = jax.vmap(program.finish, in_axes=(axes, 0))(inp, st)
-            return jax.tree.map(lambda o, r: o.at[dest].set(r, mode="drop"), out, res)
-
-        out = write(pl.out)
+        res = jax.vmap(program.finish, in_axes=(axes, 0))(inp, st)
+        out = jax.tree.map(lambda o, r: o.at[dest].set(r, mode="drop"), pl.out, res)
         # a finished lane goes idle (refilled at the next segment while runs are pending)
         return _Pool(
             lane=jnp.where(done, n, lane),
